@@ -87,6 +87,21 @@ def test_loss_is_zero_for_perfect_predictions_and_ignores_masked_steps():
     torch.testing.assert_close(denoising_loss(pred, future, mask), torch.tensor(0.5), atol=1e-4, rtol=0)
 
 
+def test_ego_loss_weight_weights_the_ego_steps_in_the_mean():
+    future = torch.zeros(1, 3, 10, 4)
+    mask = torch.ones(1, 3, 10, dtype=torch.bool)
+    pred = future.clone()
+    pred[:, 0, :, FutureFeature.X] = 0.5  # the ego is off by 0.5 m (Smooth-L1 0.125 a step), the others exact
+    torch.testing.assert_close(denoising_loss(pred, future, mask), torch.tensor(0.125 / 3))
+    # ego steps weighted 4: (4 x 0.125) / (4 + 2) per step
+    torch.testing.assert_close(denoising_loss(pred, future, mask, ego_weight=4.0), torch.tensor(0.5 / 6))
+    mask[:, 1:] = False  # only the ego observed: the weight cancels out
+    torch.testing.assert_close(denoising_loss(pred, future, mask, ego_weight=4.0), torch.tensor(0.125))
+    assert denoising_loss(pred, future, torch.zeros_like(mask), ego_weight=4.0) == 0
+    with pytest.raises(ValueError, match="ego_loss_weight"):
+        dataclasses.replace(TINY, ego_loss_weight=0.0)
+
+
 def test_training_targets_roll_out_to_the_logged_future():
     model = GenDrive(TINY)
     batch = random_batch(SMALL, batch_size=3, seed=4)

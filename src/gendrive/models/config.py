@@ -54,6 +54,8 @@ class ModelConfig:
         integration_dt: the dynamics model integrates each held action at this step [s] (0.1).
         position_scale: rolled-out positions are divided by this before entering the denoiser [m].
         speed_scale: speeds are divided by this before entering any network [m/s].
+        ego_loss_weight: weight of the ego's steps in the Eq. (3) loss relative to the other agents' (1: Eq. (3)
+            as the paper writes it, the default; other values are a stated deviation, see `denoising_loss`).
     """
 
     features: FeatureConfig = field(default_factory=FeatureConfig)
@@ -77,6 +79,7 @@ class ModelConfig:
     integration_dt: float = 0.1
     position_scale: float = 20.0
     speed_scale: float = 10.0
+    ego_loss_weight: float = 1.0
 
     def __post_init__(self) -> None:
         if self.d_model % self.num_heads:
@@ -89,6 +92,8 @@ class ModelConfig:
             )
         if self.features.num_predicted > self.features.num_agents:
             raise ValueError("num_predicted (N_a) cannot exceed num_agents (N)")
+        if self.ego_loss_weight <= 0:
+            raise ValueError(f"ego_loss_weight must be positive, got {self.ego_loss_weight}")
         if self.diffusion_steps < 1 or self.knn < 1:
             raise ValueError("diffusion_steps and knn must be positive")
 

@@ -98,24 +98,30 @@ class Generation:
         return self.states[:, :, 0]
 
 
-def denoising_loss(pred_states: Tensor, future: Tensor, mask: Tensor) -> Tensor:
+def denoising_loss(pred_states: Tensor, future: Tensor, mask: Tensor, ego_weight: float = 1.0) -> Tensor:
     """Eq. (3): Smooth-L1 between f(â_0) and the ground-truth future states, averaged over observed steps.
 
     Args:
         pred_states: (..., N_a, T_f, 4) rolled-out predictions, channels `FutureFeature`.
         future: (..., N_a, T_f, 4) ground truth.
         mask: (..., N_a, T_f) bool.
+        ego_weight: weight of the ego's (agent 0's) steps in the mean; 1 is Eq. (3) exactly (every observed step
+            of every agent counts the same). A deviation from the paper when not 1 (`ModelConfig.ego_loss_weight`).
 
     Returns:
-        Scalar: Σ over channels (x, y [m], wrapped heading [rad], speed [m/s]) of Smooth-L1 (β = 1), mean over
-        the masked steps (0 when nothing is observed).
+        Scalar: Σ over channels (x, y [m], wrapped heading [rad], speed [m/s]) of Smooth-L1 (β = 1), weighted mean
+        over the masked steps (0 when nothing is observed).
     """
     diff = pred_states - future
     heading = wrap_angle(diff[..., FutureFeature.HEADING]).unsqueeze(-1)
     diff = torch.cat([diff[..., : FutureFeature.HEADING], heading, diff[..., FutureFeature.HEADING + 1 :]], dim=-1)
     per_step = F.smooth_l1_loss(diff, torch.zeros_like(diff), reduction="none").sum(-1)  # (..., N_a, T_f)
     m = mask.to(per_step.dtype)
-    return (per_step * m).sum() / m.sum().clamp(min=1)
+    if ego_weight != 1.0:
+        agent_weight = torch.ones(m.shape[-2], dtype=m.dtype, device=m.device)
+        agent_weight[0] = ego_weight
+        m = m * agent_weight[:, None]
+    return (per_step * m).sum() / m.sum().clamp(min=1e-12)
 
 
 def autocast_for(device: torch.device):
@@ -172,7 +178,8 @@ class GenDrive(nn.Module):
         ctx = self.denoiser.prepare(encoding, targets.current_state)
         pred = self.denoiser(ctx, noisy.unsqueeze(1), k).squeeze(1).float()  # â_0, (B, N_a, T_f, 2)
         states = self.dynamics.rollout(targets.current_state, self.scaler.unnormalize(pred))
-        return TrainOutput(denoising_loss(states, targets.future, targets.mask), pred, states, targets)
+        loss = denoising_loss(states, targets.future, targets.mask, self.config.ego_loss_weight)
+        return TrainOutput(loss, pred, states, targets)
 
     def generate(
         self,
