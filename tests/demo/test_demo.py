@@ -51,3 +51,16 @@ def test_tiny_demo_writes_a_report_whose_numbers_are_the_saved_summaries(tmp_pat
     rerun = json.loads((out / "timings.json").read_text())["stages"]
     assert all(t["reused"] for t in rerun[:-1]) and not rerun[-1]["reused"]
     assert np.allclose([t["seconds"] for t in rerun[:-1]], [t["seconds"] for t in timings["stages"][:-1]])
+
+
+def test_demo_learning_rate_decay_and_ego_weight_reach_the_training_run(tmp_path):
+    from gendrive.demo.config import DemoPaths
+    from gendrive.demo.pipeline import train_args
+
+    config = DemoConfig(lr=1e-3, lr_decay=0.5, lr_decay_every=300, ego_loss_weight=4.0)
+    args = train_args(DemoPaths(tmp_path), config)
+    assert (args.lr, args.lr_decay, args.lr_decay_every) == (1e-3, 0.5, 300)
+    assert args.overrides == ("ego_loss_weight=4.0",)
+    assert train_args(DemoPaths(tmp_path), DemoConfig(ego_loss_weight=1.0)).overrides == ()
+    with pytest.raises(ValueError, match="lr_decay_every"):
+        DemoConfig(lr_decay_every=0)

@@ -27,9 +27,11 @@ class DemoConfig:
         cache_stride: seconds between the sample times of a training scenario.
         val_fraction: share of training scenarios (by id hash) in the validation split.
         train_steps: optimizer steps of the small model (batch `batch_size`).
-        lr: initial learning rate (decayed x0.95 every 1000 steps as in the paper). The paper's 2e-4 is for 20
-            epochs over 450k segments; for a few thousand CPU steps 6e-4 reached a lower validation loss (1.56
-            against 1.86 after 1500 steps on the same 300 scenarios).
+        lr: initial learning rate, multiplied by `lr_decay` every `lr_decay_every` steps (the paper's form: 2e-4
+            decayed x0.95 every 1000 steps, for 20 epochs over 450k segments).
+        lr_decay, lr_decay_every: the step decay of the learning rate.
+        ego_loss_weight: weight of the ego's steps in the Eq. (3) loss (1: the paper's loss; see
+            `gendrive.models.ModelConfig.ego_loss_weight`).
         batch_size: training samples per step.
         val_every: validate every this many steps (and at the end).
         val_batches: validation batches per validation.
@@ -52,6 +54,9 @@ class DemoConfig:
     val_fraction: float = 0.1
     train_steps: int = 2000
     lr: float = 6e-4
+    lr_decay: float = 0.95
+    lr_decay_every: int = 1000
+    ego_loss_weight: float = 1.0
     batch_size: int = 16
     val_every: int = 400
     val_batches: int = 8
@@ -62,7 +67,8 @@ class DemoConfig:
     force: bool = False
 
     def __post_init__(self) -> None:
-        for name in ("workers", "train_scenarios", "eval_scenarios", "scenarios_per_town", "train_steps"):
+        names = ("workers", "train_scenarios", "eval_scenarios", "scenarios_per_town", "train_steps", "lr_decay_every")
+        for name in names:
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.samples < 2:
