@@ -123,6 +123,23 @@ def test_the_same_seed_gives_the_same_plan_and_another_seed_another(checkpoint, 
     )
 
 
+def test_scenario_noise_draws_the_same_noise_at_every_step_and_step_noise_does_not(checkpoint, scene):
+    planners = {noise: GenDrivePlanner(checkpoint, samples=2, noise=noise) for noise in ("scenario", "step")}
+    for planner in planners.values():
+        planner.initialize(scene)
+    sample = planners["step"].featurizer.featurize(scene)  # one observation planned at two steps
+    a, b = (planners["scenario"].generate(sample, "two-lanes", step).states for step in (10, 20))
+    c, d = (planners["step"].generate(sample, "two-lanes", step).states for step in (10, 20))
+    torch.testing.assert_close(a, b, rtol=0, atol=0)
+    assert not torch.allclose(c, d)
+    assert not torch.allclose(a, planners["scenario"].generate(sample, "other-scenario", 10).states)
+    # closed loop, every plan of the scenario still starts at the simulated ego
+    history = Simulator(SimulationConfig(tracker="lqr")).run(scene, planners["scenario"])
+    assert len(history.plans) >= 3
+    with pytest.raises(ValueError, match="noise must be one of"):
+        GenDrivePlanner(checkpoint, noise="episode")
+
+
 def test_pdm_selection_returns_the_best_scored_plan(checkpoint, scene):
     planner = GenDrivePlanner(checkpoint, samples=8, select="pdm")
     trajectory = first_plan(planner, scene)

@@ -16,7 +16,10 @@ At every replanning step (`GenDrivePlanner.plan`):
 The model comes from a run directory (its newest checkpoint) or a checkpoint (`model.safetensors` + the saved
 `config.json`). It runs under `torch.inference_mode` on CUDA when available (bf16 autocast there), else on CPU.
 The noise of each plan is drawn from a CPU generator seeded by (seed, scenario id, step), so a plan does not
-depend on the device, on which scenarios were planned before, or on the process that plans it.
+depend on the device, on which scenarios were planned before, or on the process that plans it. With
+`noise="scenario"` the step is left out of the seed: every replanning step of a scenario draws the same a_K and
+step noises (common random numbers), so consecutive plans differ only through the observation; each plan is still
+an exact sample of the model (the paper does not say how the noise of successive plans relates).
 """
 
 from __future__ import annotations
@@ -53,6 +56,8 @@ class GenDrivePlannerConfig:
         seed: seed of the generation noise.
         device: `auto` (CUDA when available), `cpu` or `cuda`.
         threads: torch CPU threads to use (None: leave torch's setting); 1 suits one planner per core.
+        noise: `step` (fresh noise at every replanning step) or `scenario` (the same noise at every step of a
+            scenario, see the module docstring).
     """
 
     checkpoint: str
@@ -61,6 +66,7 @@ class GenDrivePlannerConfig:
     seed: int = 0
     device: str = "auto"
     threads: int | None = None
+    noise: str = "step"
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -111,9 +117,14 @@ def resolve_checkpoint(path: str | Path) -> Path:
     return latest
 
 
-def plan_generator(seed: int, scenario_id: str, step: int) -> torch.Generator:
-    """The CPU generator of one plan's noise, a function of (seed, scenario id, step) only."""
-    entropy = [seed, zlib.crc32(scenario_id.encode()), step]
+#: values of the planner's `noise` option
+NOISE_MODES = ("step", "scenario")
+
+
+def plan_generator(seed: int, scenario_id: str, step: int | None) -> torch.Generator:
+    """The CPU generator of one plan's noise, a function of (seed, scenario id, step) only (step None: of the
+    scenario only, the same at every step)."""
+    entropy = [seed, zlib.crc32(scenario_id.encode())] + ([] if step is None else [step])
     return torch.Generator().manual_seed(int(np.random.SeedSequence(entropy).generate_state(1)[0]))
 
 
@@ -142,12 +153,15 @@ class GenDrivePlanner(Planner):
         seed: int = 0,
         device: str = "auto",
         threads: int | None = None,
+        noise: str = "step",
     ) -> None:
         if checkpoint is None:
             raise ValueError("the gendrive planner needs a checkpoint (a run directory or a checkpoint directory)")
         if samples < 1:
             raise ValueError(f"samples must be >= 1, got {samples}")
-        self.config = GenDrivePlannerConfig(str(checkpoint), int(samples), select, int(seed), device, threads)
+        if noise not in NOISE_MODES:
+            raise ValueError(f"noise must be one of {', '.join(NOISE_MODES)}, got {noise!r}")
+        self.config = GenDrivePlannerConfig(str(checkpoint), int(samples), select, int(seed), device, threads, noise)
         if threads is not None:
             torch.set_num_threads(int(threads))
         self.device = pick_device(device)
@@ -172,7 +186,7 @@ class GenDrivePlanner(Planner):
 
     def generate(self, sample: ObservationSample, scenario_id: str, step: int) -> Generation:
         """Stages 2-4: encode once, sample S joint futures in one batch, roll them out through f."""
-        generator = plan_generator(self.config.seed, scenario_id, step)
+        generator = plan_generator(self.config.seed, scenario_id, step if self.config.noise == "step" else None)
         return self.model.generate(sample.batch, num_samples=self.config.samples, generator=generator)
 
     def plan(self, planner_input: PlannerInput) -> Trajectory:
