@@ -1,6 +1,7 @@
 import json
 from pathlib import Path
 
+import pytest
 import torch
 from safetensors.torch import load_file
 
@@ -58,12 +59,17 @@ def test_cli_trains_with_model_overrides_and_reports_bad_input(small_cache, tmp_
 
     args = ["train", "base", "--data", str(small_cache), "--out", str(tmp_path / "cli"), "--max-steps", "2"]
     args += ["--batch-size", "2", "--val-batches", "1", "--val-samples", "1", "--no-progress"]
+    args += ["--lr", "1e-3", "--lr-decay", "0.5", "--lr-decay-every", "1", "--log-every", "1"]
     for item in tiny_overrides:
         args += ["--set", item]
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
     assert "min_ade=" in result.output
     assert GenDrive.from_pretrained(list_checkpoints(tmp_path / "cli")[-1]).config.d_model == 32
+    saved = json.loads((tmp_path / "cli" / "config.json").read_text())["train"]
+    assert (saved["lr_decay"], saved["lr_decay_every"]) == (0.5, 1)
+    logged = [json.loads(line) for line in (tmp_path / "cli" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["charts/lr"] for r in logged if "charts/lr" in r] == pytest.approx([1e-3, 5e-4])
     bad = CliRunner().invoke(app, [*args[:6], "--out", str(tmp_path / "bad"), "--set", "d_model=big"])
     assert bad.exit_code == 2 and "cannot parse" in bad.output
     empty = tmp_path / "empty"
