@@ -54,3 +54,10 @@ def test_config_round_trips_through_a_dict():
     assert again == cfg and isinstance(again.features, FeatureConfig)
     with pytest.raises(ValueError, match="no field"):
         config_from_dict(ModelConfig, {**cfg.to_dict(), "extra": 1})
+
+
+def test_a_config_saved_before_ego_loss_weight_existed_loads_with_the_papers_loss():
+    saved = ModelConfig.small().to_dict()
+    del saved["ego_loss_weight"]  # checkpoints written before the field was added
+    assert ModelConfig.from_dict(saved).ego_loss_weight == 1.0
+    assert apply_overrides(ModelConfig.small(), ["ego_loss_weight=4"]).ego_loss_weight == 4.0

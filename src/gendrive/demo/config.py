@@ -28,7 +28,10 @@ class DemoConfig:
         val_fraction: share of training scenarios (by id hash) in the validation split.
         train_steps: optimizer steps of the small model (batch `batch_size`).
         lr: initial learning rate, multiplied by `lr_decay` every `lr_decay_every` steps (the paper's form: 2e-4
-            decayed x0.95 every 1000 steps, for 20 epochs over 450k segments).
+            decayed x0.95 every 1000 steps, for 20 epochs over 450k segments). For a few thousand CPU steps 6e-4
+            reached a lower validation loss (1.56 against 1.86 after 1500 steps on the same 300 scenarios); 1e-3
+            decayed x0.5 every 700 steps over 2800 steps fitted better still (validation loss 1.13 against 1.31)
+            without a reliable closed-loop gain (README, "What limits the demo's model").
         lr_decay, lr_decay_every: the step decay of the learning rate.
         ego_loss_weight: weight of the ego's steps in the Eq. (3) loss (1: the paper's loss; see
             `gendrive.models.ModelConfig.ego_loss_weight`).
