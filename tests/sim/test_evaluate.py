@@ -108,19 +108,6 @@ def test_missing_ray_is_a_clear_error(monkeypatch):
         list(RayCluster("auto").map_unordered(square, range(2)))
 
 
-def test_render_worst_writes_a_gif_of_the_lowest_scoring_scenario(tmp_path):
-    road = straight_road()
-    scenarios = [
-        make_scenario(road, [AgentSpec(x=10, speed=10)], future_steps=60, scenario_id="good"),
-        make_scenario(road, [AgentSpec(x=10, speed=12), AgentSpec(x=25, speed=0)], future_steps=60, scenario_id="bad"),
-    ]
-    data = tmp_path / "ds"
-    data.mkdir()
-    write_shard(data / "shard-00000.arrow", scenarios)
-    evaluate(EvalConfig(data=str(data), planner="constant_velocity", tracker="lqr", render_worst=1), tmp_path / "out")
-    assert [p.name for p in (tmp_path / "out" / "worst").iterdir()] == ["bad.gif"]
-
-
 def test_planner_options_are_parsed_as_json_or_kept_as_strings_and_checked_against_the_planner(dataset, tmp_path):
     from gendrive.sim.evaluate import parse_planner_options
 

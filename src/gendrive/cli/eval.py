@@ -31,13 +31,17 @@ def eval_command(
     ray: str = typer.Option(None, "--ray", help="Ray cluster address (needs pip install 'gendrive[ray]')."),
     limit: int = typer.Option(None, "--limit", help="Evaluate only the first K scenarios."),
     format: str = typer.Option(None, "--format", "-f", help="Force the input format."),
-    render_worst: int = typer.Option(0, "--render-worst", help="Write BEV GIFs of the K lowest-scoring scenarios."),
+    render_worst: int = typer.Option(
+        0, "--render-worst", min=0, help="Write BEV GIFs of the K lowest-scoring scenarios into OUT/worst."
+    ),
 ) -> None:
     """Simulate a planner closed loop on every scenario of a dataset and score it like nuPlan (CLS-NR).
 
     Examples:
 
         gendrive eval --data runs/synth --planner log_replay --out runs/eval/log_replay
+
+        gendrive eval --data runs/synth --planner idm -j 2 --render-worst 3 --out runs/eval/idm
 
         gendrive eval --data runs/synth --planner constant_velocity --tracker lqr -j 2 --limit 20 --out runs/eval/cv
 
@@ -60,7 +64,6 @@ def eval_command(
         ray_address=ray,
         limit=limit,
         format=format,
-        render_worst=render_worst,
     )
     columns = (
         TextColumn("[bold]{task.description}"),
@@ -85,3 +88,9 @@ def eval_command(
     console.print(json.dumps({k: summary[k] for k in keys}, indent=2))
     if summary["scenarios_scored"] == 0:
         raise typer.Exit(code=1)
+    if render_worst > 0:
+        from gendrive.report.worst_cases import render_worst as write_worst_gifs  # matplotlib only when asked
+
+        with console.status(f"rendering the {render_worst} lowest-scoring scenarios"):
+            gifs = write_worst_gifs(config, out, render_worst)
+        console.print(f"wrote {len(gifs)} GIFs to {out / 'worst'}")

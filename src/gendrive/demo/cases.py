@@ -17,7 +17,6 @@ from gendrive.data.scenario import Scenario
 from gendrive.planning import Planner, PlannerInput
 from gendrive.planning.gendrive_planner import GenDrivePlan, GenDrivePlanner
 from gendrive.report.cases import CaseRecord
-from gendrive.sim.evaluate import ego_states_for_render
 from gendrive.sim.history import SimulationHistory
 from gendrive.sim.metrics import MetricContext
 from gendrive.sim.metrics.collision import scenario_collisions
@@ -119,7 +118,7 @@ def record_case(
         step=step,
         moment=moment,
         selected=plan.selection.index,
-        ego_states=ego_states_for_render(history),
+        ego_states=history.ego_poses(),
         plans_xy=np.stack([plans.x, plans.y], axis=-1),
         plan_scores=np.asarray(plan.selection.scores, dtype=np.float64),
         scenes_xy=plan.scenes_xy,

@@ -29,7 +29,6 @@ from gendrive.data.scenario import Scenario
 from gendrive.planning import get_planner, planner_factory
 from gendrive.planning.base import Planner
 from gendrive.sim.dispatch import make_dispatcher
-from gendrive.sim.history import SimulationHistory
 from gendrive.sim.metrics import CLS_METRICS, MetricContext, run_metrics, scenario_score, summarize
 from gendrive.sim.simulator import SimulationConfig, Simulator
 
@@ -52,7 +51,6 @@ class EvalConfig:
         ray_address: a Ray cluster to use instead of local processes.
         limit: evaluate only the first `limit` scenarios.
         format: force an input format.
-        render_worst: BEV GIFs of this many lowest-scoring scenarios.
     """
 
     data: str
@@ -66,7 +64,6 @@ class EvalConfig:
     ray_address: str | None = None
     limit: int | None = None
     format: str | None = None
-    render_worst: int = 0
 
     def simulation(self) -> SimulationConfig:
         if self.replan_hz <= 0:
@@ -118,7 +115,8 @@ class Task:
 _PLANNERS: dict[tuple, Planner] = {}  # one planner per worker process, re-initialised for every scenario
 
 
-def _planner(name: str, options: dict[str, Any]) -> Planner:
+def cached_planner(name: str, options: dict[str, Any]) -> Planner:
+    """The planner `name` built with `options`, once per process (planners are re-initialised per scenario)."""
     key = (name, tuple(sorted(options.items())))
     if key not in _PLANNERS:
         _PLANNERS[key] = get_planner(name, **options)
@@ -133,7 +131,7 @@ def evaluate_scenario(task: Task) -> dict[str, Any]:
     row: dict[str, Any] = {"scenario_id": scenario.scenario_id, "source": scenario.source, "path": task.source_path}
     try:
         t0 = time.perf_counter()
-        history = Simulator(task.simulation).run(scenario, _planner(task.planner, task.planner_options))
+        history = Simulator(task.simulation).run(scenario, cached_planner(task.planner, task.planner_options))
         t1 = time.perf_counter()
         results = run_metrics(MetricContext(history), list(CLS_METRICS))
         scores = {name: r.score for name, r in results.items()}
@@ -217,8 +215,6 @@ def evaluate(
     }
     _write_csv(out / "scenarios.csv", rows)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    if config.render_worst > 0:
-        render_worst(config, scored, out / "worst", config.render_worst)
     return summary
 
 
@@ -241,32 +237,3 @@ def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
         writer.writeheader()
         for row in rows:
             writer.writerow({k: row.get(k, "") for k in CSV_COLUMNS})
-
-
-def render_worst(config: EvalConfig, scored: list[dict[str, Any]], folder: Path, count: int) -> list[Path]:
-    """Re-simulate the `count` lowest-scoring scenarios (the simulation is deterministic) and write a BEV GIF of
-    each (`gendrive.report.render_gif`, the simulated ego in place of the logged one) into `folder`."""
-    from gendrive.report import render_gif  # rendering pulls in matplotlib: only when asked for
-
-    worst = {r["scenario_id"] for r in sorted(scored, key=lambda r: r["score"])[:count]}
-    folder.mkdir(parents=True, exist_ok=True)
-    written = []
-    simulator = Simulator(config.simulation())
-    for scenario in read_scenarios(config.data, format=config.format, on_error=lambda e: None):
-        if scenario.scenario_id not in worst:
-            continue
-        history = simulator.run(scenario, _planner(config.planner, config.planner_options()))
-        path = folder / f"{scenario.scenario_id}.gif"
-        render_gif(scenario, path, stride=2, ego_states=ego_states_for_render(history))
-        written.append(path)
-    return written
-
-
-def ego_states_for_render(history: SimulationHistory) -> np.ndarray:
-    """(T, 3) ego x, y, heading per scenario step: the logged past, then the simulated ego (box centres)."""
-    scenario, start = history.scenario, int(history.steps[0])
-    tracks, row = scenario.agents, scenario.ego_index
-    past = np.stack([tracks.x[row, :start], tracks.y[row, :start], tracks.heading[row, :start]], axis=-1)
-    past[~tracks.valid[row, :start]] = np.nan
-    ego = history.ego
-    return np.concatenate([past, np.stack([ego.center_x, ego.center_y, ego.heading], axis=-1)])

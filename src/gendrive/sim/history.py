@@ -46,6 +46,15 @@ class SimulationHistory:
         """(N,) time of each sample [s]."""
         return self.steps * self.scenario.dt
 
+    def ego_poses(self) -> np.ndarray:
+        """(T, 3) ego box-centre x, y, heading over the whole recording: the logged past (NaN where invalid),
+        then the simulated ego; what a renderer draws in place of the logged ego."""
+        tracks, row, start = self.scenario.agents, self.scenario.ego_index, int(self.steps[0])
+        past = np.stack([tracks.x[row, :start], tracks.y[row, :start], tracks.heading[row, :start]], axis=-1)
+        past[~tracks.valid[row, :start]] = np.nan
+        simulated = np.stack([self.ego.center_x, self.ego.center_y, self.ego.heading], axis=-1)
+        return np.concatenate([past, simulated])
+
 
 def logged_ego_history(scenario: Scenario, vehicle: VehicleParameters | None = None) -> SimulationHistory:
     """The history a perfect tracker of the log would produce: the logged ego from the current step on, as
