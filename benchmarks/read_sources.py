@@ -1,4 +1,4 @@
-"""Read time of the scenarionet, gpudrive and av2 readers on every real file under ../shared/data.
+"""Read time of every reader that has real files under ../shared/data (all formats but nuPlan and OpenScene).
 
 One process (one core). Each input item (a file, or an AV2 scenario folder) is read once to warm up, then
 `--repeat` times; its wall time is the fastest of those reads and its CPU time (`time.process_time`) the least
@@ -22,22 +22,29 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from gendrive.data import discover
+from gendrive.data import ReadError, discover
 from gendrive.data.reader import read_item
 
 FORMATS = {
     "scenarionet": "nuscenes_scenarionet_pkl",
     "gpudrive": "womd_gpudrive_json",
     "av2": "av2_motion_forecasting",
+    "womd": "womd_official_tfrecord",
+    "av2_sensor": "av2_sensor_logs",
+    "commonroad": "ngsim_commonroad_xml",
 }
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def measure(folder: Path, fmt: str, repeat: int) -> dict:
     items = [(path, source) for path, source in discover(folder).items if source.name == fmt]
-    wall, cpu, scenarios = [], [], 0
+    wall, cpu, scenarios, failed = [], [], 0, {}
     for path, source in items:
-        scenarios += sum(1 for _ in read_item(path, source))  # warm-up
+        try:
+            scenarios += sum(1 for _ in read_item(path, source))  # warm-up
+        except ReadError as error:  # e.g. WOMD's unsupported tf.Example file: reported, not timed
+            failed[path.name] = error.reason
+            continue
         times = []
         for _ in range(repeat):
             start, cpu_start = time.perf_counter(), time.process_time()
@@ -46,7 +53,7 @@ def measure(folder: Path, fmt: str, repeat: int) -> dict:
             times.append((time.perf_counter() - start, time.process_time() - cpu_start))
         wall.append(min(t[0] for t in times))
         cpu.append(min(t[1] for t in times))
-    out = {"folder": folder.name, "items": len(items), "scenarios": scenarios}
+    out = {"folder": folder.name, "items": len(items), "items_failed": failed, "scenarios": scenarios}
     for name, seconds in (("wall", wall), ("cpu", cpu)):
         ms = 1e3 * np.asarray(seconds)
         out[f"{name}_ms_per_item_median"] = round(float(np.median(ms)), 1)

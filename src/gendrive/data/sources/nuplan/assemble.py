@@ -103,6 +103,27 @@ class Window:
         return (t - self.history_s >= times[0] - 1e-6) & (t + self.future_s <= times[-1] + 1e-6)
 
 
+class WindowedLogConfig:
+    """Shared behaviour of the nuPlan and OpenScene reader configs (frozen dataclasses with `maps_root`,
+    `history_s`, `future_s`, `max_gap_s` and `map_margin_m` fields): `maps_root` stored as a string so the
+    config stays JSON-serialisable, and the window fields validated on construction."""
+
+    maps_root: str | None
+    history_s: float
+    future_s: float
+    max_gap_s: float
+    map_margin_m: float
+
+    def __post_init__(self) -> None:
+        if self.maps_root is not None:  # a Path is accepted
+            object.__setattr__(self, "maps_root", str(self.maps_root))
+        self.window  # noqa: B018  (validates the window fields)
+
+    @property
+    def window(self) -> Window:
+        return Window(self.history_s, self.future_s, self.max_gap_s, self.map_margin_m)
+
+
 def ego_from_rear_axle(
     x: np.ndarray, y: np.ndarray, heading: np.ndarray, vx: np.ndarray, vy: np.ndarray, yaw_rate: np.ndarray
 ) -> tuple[dict[str, np.ndarray], np.ndarray]:

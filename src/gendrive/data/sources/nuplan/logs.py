@@ -35,7 +35,7 @@ from gendrive.data.errors import ReadError
 from gendrive.data.scenario import Scenario
 from gendrive.data.sources.assemble import EgoRule
 from gendrive.data.sources.base import Source
-from gendrive.data.sources.nuplan.assemble import FrameInfo, Window, build_scenarios, nearest, stride_frames
+from gendrive.data.sources.nuplan.assemble import FrameInfo, WindowedLogConfig, build_scenarios, nearest, stride_frames
 from gendrive.data.sources.nuplan.db import read_log
 from gendrive.data.sources.nuplan.locate import find_map
 from gendrive.data.sources.nuplan.map import CityMap, load_city_map
@@ -44,7 +44,7 @@ log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
-class NuPlanConfig:
+class NuPlanConfig(WindowedLogConfig):
     """How the nuPlan log reader slices logs and finds maps.
 
     Attributes:
@@ -70,15 +70,6 @@ class NuPlanConfig:
     map_margin_m: float = 100.0
     max_gap_s: float = 0.25
     require_map: bool = True
-
-    def __post_init__(self) -> None:
-        if self.maps_root is not None:  # a Path is accepted; stored as str so the config stays JSON-serialisable
-            object.__setattr__(self, "maps_root", str(self.maps_root))
-        self.window  # noqa: B018  (validates the window fields)
-
-    @property
-    def window(self) -> Window:
-        return Window(self.history_s, self.future_s, self.max_gap_s, self.map_margin_m)
 
 
 def city_map_for(location: str, path: Path, maps_root: str | None, require_map: bool) -> CityMap | None:

@@ -45,7 +45,7 @@ from gendrive.data.sources.base import Source
 from gendrive.data.sources.nuplan.assemble import (
     FrameInfo,
     LogTracks,
-    Window,
+    WindowedLogConfig,
     build_scenarios,
     ego_from_rear_axle,
     stride_frames,
@@ -73,7 +73,7 @@ _EMPTY_LIST, _PROTO, _FRAME = 0x5D, 0x80, 0x95  # pickle opcodes EMPTY_LIST, PRO
 
 
 @dataclass(frozen=True)
-class OpenSceneConfig:
+class OpenSceneConfig(WindowedLogConfig):
     """How the OpenScene / NAVSIM reader slices logs and finds maps.
 
     Attributes:
@@ -94,15 +94,6 @@ class OpenSceneConfig:
     map_margin_m: float = 100.0
     max_gap_s: float = 0.6
     require_map: bool = True
-
-    def __post_init__(self) -> None:
-        if self.maps_root is not None:  # a Path is accepted; stored as str so the config stays JSON-serialisable
-            object.__setattr__(self, "maps_root", str(self.maps_root))
-        self.window  # noqa: B018  (validates the window fields)
-
-    @property
-    def window(self) -> Window:
-        return Window(self.history_s, self.future_s, self.max_gap_s, self.map_margin_m)
 
 
 def looks_like_list_pickle(path: Path) -> bool:
