@@ -37,6 +37,7 @@ from pathlib import Path
 
 from gendrive import __version__
 from gendrive.data.errors import ReadError
+from gendrive.data.outdir import claim_output_dir
 from gendrive.data.parallel import ordered_map
 from gendrive.data.reader import discover, read_item
 from gendrive.data.serialize import FORMAT_VERSION
@@ -44,6 +45,7 @@ from gendrive.data.shards import MANIFEST, SCHEMA, dataset_shards, read_shard_in
 from gendrive.data.sources import get_source
 
 DONE = "done.jsonl"
+KIND = "gendrive converted dataset"
 FAILURES = "failures.jsonl"
 _SHARD_NAME = re.compile(r"shard-(\d+)\.arrow$")
 
@@ -167,9 +169,12 @@ def _write_json_atomic(path: Path, obj, lines: bool = False) -> None:
     os.replace(tmp, path)
 
 
-def _discover_all(sources: Iterable[str | Path], out: Path, format: str | None) -> tuple[list[tuple], list[str]]:
-    """(item path, format name) pairs of every source, without the output directory, and the ignored files."""
-    items, ignored, seen = [], [], set()
+def _discover_all(
+    sources: Iterable[str | Path], out: Path, format: str | None
+) -> tuple[list[tuple], list[str], list[ItemResult]]:
+    """(item path, format name) pairs of every source, without the output directory; the ignored files (inside
+    folders); the failed results of sources that are files no format claims."""
+    items, ignored, rejected, seen = [], [], [], set()
     out = out.resolve()
     for src in sources:
         found = discover(src, format)
@@ -182,7 +187,11 @@ def _discover_all(sources: Iterable[str | Path], out: Path, format: str | None) 
                 seen.add(str(resolved))
                 items.append((str(resolved), source.name))
         ignored.extend(str(p.resolve()) for p in found.unclaimed if not p.resolve().is_relative_to(out))
-    return items, ignored
+        for error in found.rejected:
+            path = str(Path(error.path).resolve())
+            failure = {"path": path, "format": "unrecognised", "reason": error.reason, "records": 1}
+            rejected.append(ItemResult(path=path, format="unrecognised", failures=[failure]))
+    return items, ignored, rejected
 
 
 def convert(
@@ -197,7 +206,8 @@ def convert(
 
     Args:
         sources: files or directories to read.
-        out: the output directory (created; a previous run's output there is resumed).
+        out: the output directory (created; a previous run's output there is resumed; a folder holding anything
+            else is refused with a `ReadError`).
         workers: reader processes; 1 reads inline.
         format: force one format for every input (`gendrive.data.sources` names); None detects per item.
         shard_size: target scenarios per shard.
@@ -208,16 +218,16 @@ def convert(
     """
     if shard_size < 1:
         raise ValueError(f"shard_size must be >= 1, got {shard_size}")
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = claim_output_dir(out, KIND, markers=(DONE,))
     state = _load_state(out)
-    items, ignored = _discover_all(sources, out, format)
+    items, ignored, rejected = _discover_all(sources, out, format)
     done = state.done_paths
     todo = [(path, fmt) for path, fmt in items if path not in done]
     if progress:
         progress(0, len(todo))
     rows: list[tuple] = []
-    pending: list[ItemResult] = []
+    pending = [result for result in rejected if result.path not in done]
+    skipped = len(items) - len(todo) + len(rejected) - len(pending)
 
     def flush() -> None:
         name = None
@@ -249,7 +259,7 @@ def convert(
     if pending:
         flush()
 
-    summary = _summarise(out, state, ignored, skipped=len(items) - len(todo))
+    summary = _summarise(out, state, ignored, skipped=skipped)
     _write_json_atomic(out / FAILURES, [f for line in state.lines for f in line["failures"]], lines=True)
     _write_manifest(out, summary, sources, items, workers, format, shard_size)
     return summary
@@ -286,7 +296,7 @@ def _write_manifest(
     ignored = counts.pop("ignored")
     counts.pop("skipped_done")
     manifest = {
-        "kind": "gendrive converted dataset",
+        "kind": KIND,
         "gendrive_version": __version__,
         "format_versions": {"scenario_payload": FORMAT_VERSION, "shard_columns": SCHEMA.names},
         "updated": time.strftime("%Y-%m-%dT%H:%M:%S%z"),

@@ -12,6 +12,7 @@ from gendrive.data.scenario import Scenario
 from gendrive.data.sources import Source, all_sources, get_source
 
 log = logging.getLogger(__name__)
+UNRECOGNISED = "unrecognised format (no reader claims this file); pass format= (--format) to force one"
 
 
 def detect_source(path: Path) -> Source | None:
@@ -24,10 +25,12 @@ def detect_source(path: Path) -> Source | None:
 
 @dataclass
 class Discovery:
-    """The input items found under a path: (item, source) pairs, plus files no format claims (not data)."""
+    """The input items found under a path: (item, source) pairs, the files inside a folder that no format claims
+    (not data: `README.md`), and the error for the path itself when it is a file no format claims."""
 
     items: list[tuple[Path, Source]] = field(default_factory=list)
     unclaimed: list[Path] = field(default_factory=list)
+    rejected: list[ReadError] = field(default_factory=list)
 
 
 def discover(path: str | Path, format: str | None = None) -> Discovery:
@@ -53,6 +56,8 @@ def discover(path: str | Path, format: str | None = None) -> Discovery:
                     visit(child, False)
         elif forced is not None and top:
             found.items.append((p, forced))
+        elif top:
+            found.rejected.append(ReadError(p, UNRECOGNISED))
         else:
             found.unclaimed.append(p)
 
@@ -116,11 +121,10 @@ def read_scenarios(
     """
     found = discover(path, format)
     single = len(found.items) == 1 and Path(path) == found.items[0][0]
-    if not found.items and Path(path).is_file():
-        unclaimed = ReadError(path, "unrecognised format (no reader claims this file); pass format= to force one")
+    for rejected in found.rejected:
         if on_error is None:
-            raise unclaimed
-        on_error(unclaimed)
+            raise rejected
+        on_error(rejected)
     for done, (item, source) in enumerate(found.items, start=1):
         try:
             yield from read_item(item, source)

@@ -34,6 +34,7 @@ import numpy as np
 
 from gendrive import __version__
 from gendrive.data.errors import ReadError
+from gendrive.data.outdir import claim_output_dir
 from gendrive.data.parallel import ordered_map
 from gendrive.data.reader import discover, read_item
 from gendrive.data.scenario import Scenario
@@ -55,6 +56,7 @@ MANIFEST = "manifest.json"
 FAILURES = "failures.jsonl"
 SPLITS = ("train", "val")
 PARTS = ".parts"
+KIND = "gendrive sample cache"
 #: named feature configs for `--config`
 CONFIGS = {"paper": FeatureConfig(), "small": SMALL}
 
@@ -117,7 +119,7 @@ class Unit:
 
 def cache_units(source: str | Path, unit_size: int) -> tuple[list[Unit], list[str]]:
     """Work units of a source (a converted dataset: row ranges of its shards; else its raw input items), and the
-    files no format claims."""
+    files no format claims inside it; a `ReadError` when the source is a file no format claims."""
     source = Path(source)
     if is_dataset_dir(source):
         units = []
@@ -126,6 +128,8 @@ def cache_units(source: str | Path, unit_size: int) -> tuple[list[Unit], list[st
             units += [Unit(str(shard.resolve()), "gendrive", a, a + unit_size) for a in range(0, rows, unit_size)]
         return units, []
     found = discover(source)
+    if found.rejected:  # the one input is a file no reader claims
+        raise found.rejected[0]
     units = [Unit(str(p.resolve()), s.name) for p, s in found.items]
     return units, [str(p) for p in found.unclaimed]
 
@@ -295,10 +299,11 @@ def build_cache(
         The counts.
 
     Raises:
-        ValueError: `out` holds a cache (finished or not) built with other options.
+        ValueError: `out` holds a cache (finished or not) built with other options, or (`ReadError`) anything
+            other than a sample cache.
     """
     options = options or CacheOptions()
-    source, out = Path(source), Path(out)
+    source, out = Path(source), claim_output_dir(out, KIND, markers=(PARTS,))
     if (out / MANIFEST).exists() and not (out / PARTS).exists():
         manifest = json.loads((out / MANIFEST).read_text())
         if manifest["options"] != options.to_json() or manifest["source"]["path"] != str(source.resolve()):
@@ -374,7 +379,7 @@ def _manifest(source: Path, options: CacheOptions, summary: CacheSummary, index:
     counts = asdict(summary)
     counts.pop("ignored")
     return {
-        "kind": "gendrive sample cache",
+        "kind": KIND,
         "cache_format_version": CACHE_FORMAT_VERSION,
         "gendrive_version": __version__,
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),

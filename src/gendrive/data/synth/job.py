@@ -28,6 +28,7 @@ import numpy as np
 
 from gendrive import __version__
 from gendrive.data.errors import ReadError, ScenarioError
+from gendrive.data.outdir import claim_output_dir
 from gendrive.data.serialize import FORMAT_VERSION
 from gendrive.data.shards import MANIFEST, SCHEMA, write_shard
 from gendrive.data.synth.demand import DemandConfig, write_demand
@@ -41,6 +42,7 @@ from gendrive.data.synth.townmap import town_map
 from gendrive.data.synth.tracks import VehicleTypes
 
 CONFIG_FILE = "synth_config.json"
+KIND = "gendrive synthetic dataset (Eclipse SUMO)"
 FAILURES = "failures.jsonl"
 RUN_SUMMARY = "run.json"
 NETWORKS = "networks"
@@ -172,6 +174,7 @@ def _completed(out: Path, run: int, count: int) -> RunResult | None:
 
 
 def _check_config(out: Path, seed: int, config: SynthConfig) -> None:
+    claim_output_dir(out, KIND, markers=(CONFIG_FILE,))
     path = out / CONFIG_FILE
     wanted = json.loads(json.dumps({"seed": seed, "config": config.to_json()}))  # tuples as JSON lists
     if path.exists():
@@ -269,7 +272,7 @@ def _write_manifest(
         f"{config.scenarios_per_run} scenarios, seed {seed}"
     )
     manifest = {
-        "kind": "gendrive synthetic dataset (Eclipse SUMO)",
+        "kind": KIND,
         "source": "sumo",
         "gendrive_version": __version__,
         "format_versions": {"scenario_payload": FORMAT_VERSION, "shard_columns": SCHEMA.names},
