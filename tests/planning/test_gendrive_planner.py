@@ -183,3 +183,44 @@ def test_gendrive_eval_cli_takes_samples_and_planner_options(checkpoint, scene, 
     assert json.loads((out / "summary.json").read_text())["scenarios_scored"] == 1
     bad = CliRunner().invoke(app, [*args[:4], "idm", "--out", str(tmp_path / "idm"), "--samples", "2"])
     assert bad.exit_code == 1 and "does not take these options" in bad.output
+
+
+def test_eval_refuses_a_missing_checkpoint_before_simulating_anything(scene, tmp_path):
+    from typer.testing import CliRunner
+
+    from gendrive.cli.main import app
+    from gendrive.data.shards import write_shard
+
+    data = tmp_path / "data"
+    data.mkdir()
+    write_shard(data / "shard-00000.arrow", [scene])
+    for extra in ([], ["--checkpoint", str(tmp_path / "no-such-run")]):
+        out = tmp_path / f"eval{len(extra)}"
+        result = CliRunner().invoke(
+            app, ["eval", "--data", str(data), "--planner", "gendrive", "--out", str(out), *extra]
+        )
+        assert result.exit_code == 1
+        assert ("needs a checkpoint" if not extra else "not a gendrive checkpoint") in result.output
+        assert not (out / "scenarios.csv").exists()
+
+
+def _threads_in_a_worker(checkpoint, queue):
+    get_planner("gendrive", checkpoint=str(checkpoint))
+    queue.put(torch.get_num_threads())
+
+
+def test_a_planner_built_in_a_worker_process_uses_one_thread_by_default(checkpoint):
+    import multiprocessing
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)  # what the child inherits: more than one
+    try:
+        context = multiprocessing.get_context("fork")
+        queue = context.Queue()
+        worker = context.Process(target=_threads_in_a_worker, args=(checkpoint, queue))
+        worker.start()
+        threads = queue.get(timeout=60)
+        worker.join(timeout=60)
+    finally:
+        torch.set_num_threads(before)
+    assert threads == 1

@@ -25,7 +25,9 @@ _SHOW_IGNORED = 10
 
 @app.command("info")
 def info(
-    path: Path = typer.Argument(..., help="A scenario file, a folder of them, or a converted dataset.", exists=True),
+    path: Path = typer.Argument(
+        ..., help="A scenario file, a folder of them, a converted dataset or a sample cache.", exists=True
+    ),
     format: str = typer.Option(None, "--format", "-f", help="Force a format instead of detecting it."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object per scenario instead of a table."),
 ) -> None:
@@ -36,7 +38,11 @@ def info(
         gendrive data info ../shared/data/womd_gpudrive_json
 
         gendrive data info ../shared/data/nuscenes_scenarionet_pkl --json
+
+        gendrive data info data/cache   # a sample cache: its config, source and samples per split
     """
+    if _print_sample_cache(path, as_json):
+        return
     if is_dataset_dir(path) and not as_json:
         _print_dataset_manifest(path)
     failures: list[ReadError] = []
@@ -78,6 +84,28 @@ def info(
             console.print(f"[red]failed[/red] {escape(failure.path)}: {escape(failure.reason)}")
     if failures and not rows:
         raise typer.Exit(code=1)
+
+
+def _print_sample_cache(path: Path, as_json: bool) -> bool:
+    """Print the summary of a sample cache (`gendrive data cache` output); False when `path` is not one."""
+    from gendrive.features.cache import KIND
+
+    manifest = read_manifest(path) if path.is_dir() else {}
+    if manifest.get("kind") != KIND:
+        return False
+    samples = {split: len(columns["step"]) for split, columns in manifest["samples"].items()}
+    if as_json:
+        keys = ("kind", "config_name", "config", "options", "source", "counts", "bytes_per_sample")
+        typer.echo(json.dumps({**{k: manifest.get(k) for k in keys}, "samples": samples}))
+        return True
+    source = manifest.get("source", {})
+    console.print(
+        f"[bold]{path}[/bold]: sample cache (config {manifest.get('config_name', '?')}, "
+        f"gendrive {manifest.get('gendrive_version', '?')}, created {manifest.get('created', '?')})\n"
+        f"  source: {escape(str(source.get('path', '?')))}\n"
+        f"  {manifest.get('summary', '')}"
+    )
+    return True
 
 
 def _print_dataset_manifest(path: Path) -> None:
@@ -150,15 +178,12 @@ def convert(
     from gendrive.data.convert import FAILURES
     from gendrive.data.convert import convert as run_convert
 
-    with progress_bar("converting") as update:
-        summary = run_convert(
-            sources,
-            out,
-            workers=workers,
-            format=format,
-            shard_size=shard_size,
-            progress=update,
-        )
+    try:
+        with progress_bar("converting") as update:
+            summary = run_convert(sources, out, workers=workers, format=format, shard_size=shard_size, progress=update)
+    except ReadError as exc:  # the output folder holds something else
+        console.print(f"[red]error[/red]: {escape(str(exc))}")
+        raise typer.Exit(code=2) from exc
     if summary.skipped_done:
         console.print(f"resumed: {summary.skipped_done} items were already done")
     if summary.ignored:
@@ -209,7 +234,7 @@ def cache(
         with progress_bar("caching") as update:
             summary = build_cache(dataset, out, options, workers=workers, progress=update)
     except ValueError as exc:
-        console.print(f"[red]error[/red]: {exc}")
+        console.print(f"[red]error[/red]: {escape(str(exc))}")
         raise typer.Exit(code=2) from exc
     if summary.units_skipped:
         console.print(f"resumed: {summary.units_skipped} of {summary.units} work units were already done")

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from gendrive.sim.evaluate import EvalConfig, evaluate
@@ -82,10 +83,15 @@ def eval_command(
         try:
             summary = evaluate(config, out, progress=update)
         except (ValueError, RuntimeError) as exc:
-            console.print(f"[red]error:[/red] {exc}")
+            console.print(f"[red]error:[/red] {escape(str(exc))}")
             raise typer.Exit(code=1) from exc
     keys = ("scenarios_given", "scenarios_scored", "scenarios_errored", "score", "collision", "progress")
     console.print(json.dumps({k: summary[k] for k in keys}, indent=2))
+    if summary["scenarios_given"] == 0:
+        console.print(
+            f"[red]error:[/red] no scenarios in {escape(str(data))}: no reader claims its files (a sample cache "
+            "holds training samples, not scenarios: give the dataset it was built from)"
+        )
     if summary["scenarios_scored"] == 0:
         raise typer.Exit(code=1)
     if render_worst > 0:

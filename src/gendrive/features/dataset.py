@@ -23,6 +23,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
+from gendrive.features.cache import KIND
 from gendrive.features.codec import decode_batch, sample_codecs, stored_arrays
 from gendrive.features.spec import FeatureConfig
 
@@ -45,6 +46,12 @@ class CachedSamples(Dataset):
         if not manifest_path.exists():
             raise FileNotFoundError(f"{cache}: no manifest.json (not a finished `gendrive data cache` output)")
         self.manifest = json.loads(manifest_path.read_text())
+        kind = self.manifest.get("kind") if isinstance(self.manifest, dict) else None
+        if kind != KIND:
+            raise ValueError(
+                f"{cache}: not a sample cache (its manifest.json says {kind or 'nothing of its kind'}); "
+                "build one with `gendrive data cache`"
+            )
         if split not in self.manifest["samples"]:
             raise ValueError(f"{cache}: no split {split!r}; splits: {', '.join(self.manifest['samples'])}")
         self.split = split

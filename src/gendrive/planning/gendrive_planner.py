@@ -21,9 +21,11 @@ depend on the device, on which scenarios were planned before, or on the process 
 
 from __future__ import annotations
 
+import multiprocessing
 import zlib
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -52,7 +54,8 @@ class GenDrivePlannerConfig:
         select: rule choosing among S > 1 plans: `pdm` or `medoid` (`gendrive.planning.plan_selection`).
         seed: seed of the generation noise.
         device: `auto` (CUDA when available), `cpu` or `cuda`.
-        threads: torch CPU threads to use (None: leave torch's setting); 1 suits one planner per core.
+        threads: torch CPU threads to use; None: 1 in a worker process (one planner per core, as `gendrive eval
+            -j N` runs them), torch's own setting in the main process.
     """
 
     checkpoint: str
@@ -134,6 +137,22 @@ class GenDrivePlanner(Planner):
 
     name = "gendrive"
 
+    @classmethod
+    def validate_options(cls, checkpoint: str | Path | None = None, samples: int = 1, **_: Any) -> Path:
+        """Check the options that need no model, before any simulation (`gendrive eval` calls this first).
+
+        Returns:
+            The checkpoint directory (`resolve_checkpoint`).
+
+        Raises:
+            ValueError: no checkpoint, or `samples` < 1; `ReadError` (a ValueError): no checkpoint there.
+        """
+        if checkpoint is None:
+            raise ValueError("the gendrive planner needs a checkpoint (a run directory or a checkpoint directory)")
+        if samples < 1:
+            raise ValueError(f"samples must be >= 1, got {samples}")
+        return resolve_checkpoint(checkpoint)
+
     def __init__(
         self,
         checkpoint: str | Path | None = None,
@@ -143,15 +162,13 @@ class GenDrivePlanner(Planner):
         device: str = "auto",
         threads: int | None = None,
     ) -> None:
-        if checkpoint is None:
-            raise ValueError("the gendrive planner needs a checkpoint (a run directory or a checkpoint directory)")
-        if samples < 1:
-            raise ValueError(f"samples must be >= 1, got {samples}")
+        self.checkpoint = self.validate_options(checkpoint, samples)
         self.config = GenDrivePlannerConfig(str(checkpoint), int(samples), select, int(seed), device, threads)
+        if threads is None and multiprocessing.parent_process() is not None:
+            threads = 1  # worker processes run one planner per core: more threads oversubscribe the CPU
         if threads is not None:
             torch.set_num_threads(int(threads))
         self.device = pick_device(device)
-        self.checkpoint = resolve_checkpoint(checkpoint)
         self.model = GenDrive.from_pretrained(self.checkpoint, device=self.device).eval()
         features = self.model.config.features
         horizon = features.future_steps * features.future_interval

@@ -92,12 +92,17 @@ def parse_planner_options(items: tuple[str, ...] | list[str]) -> dict[str, Any]:
 
 
 def check_planner_options(name: str, factory: Callable[..., Planner], options: dict[str, Any]) -> None:
-    """Raise `ValueError` when the planner's factory takes none of some given (non-None) options."""
+    """Raise `ValueError` when the planner's factory takes none of some given (non-None) options, or when its
+    `validate_options` classmethod (if it has one: checks that need no model, e.g. that a checkpoint exists)
+    rejects them."""
     given = {k: v for k, v in options.items() if v is not None}
     try:
         inspect.signature(factory).bind_partial(**given)
     except TypeError as exc:
         raise ValueError(f"planner {name!r} does not take these options {sorted(given)}: {exc}") from exc
+    validate = getattr(factory, "validate_options", None)
+    if validate is not None:
+        validate(**given)
 
 
 @dataclass(frozen=True)
