@@ -109,7 +109,7 @@ def test_missing_ray_is_a_clear_error(monkeypatch):
 
 
 def test_planner_options_are_parsed_as_json_or_kept_as_strings_and_checked_against_the_planner(dataset, tmp_path):
-    from gendrive.sim.evaluate import parse_planner_options
+    from gendrive.data.options import parse_key_values as parse_planner_options
 
     parsed = parse_planner_options(["samples=16", "select=pdm", "threads=null", "ratio=0.5", "flag=true", "xs=[1,2]"])
     assert parsed == {"samples": 16, "select": "pdm", "threads": None, "ratio": 0.5, "flag": True, "xs": (1, 2)}

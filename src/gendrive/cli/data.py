@@ -16,6 +16,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from gendrive.data import ReadError, read_scenarios
+from gendrive.data.options import parse_source_options
 from gendrive.data.shards import is_dataset_dir, read_manifest
 
 app = typer.Typer(help="Inspect, convert, synthesise and cache driving datasets.", no_args_is_help=True)
@@ -30,6 +31,9 @@ def info(
     ),
     format: str = typer.Option(None, "--format", "-f", help="Force a format instead of detecting it."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object per scenario instead of a table."),
+    source_option: list[str] = typer.Option(
+        [], "--source-option", "-s", help="A reader option FORMAT.KEY=VALUE (repeatable), e.g. av2_sensor.future=15."
+    ),
 ) -> None:
     """Print per-scenario agents, steps, ego and map element counts by type.
 
@@ -43,12 +47,14 @@ def info(
     """
     if _print_sample_cache(path, as_json):
         return
+    options = _source_options(source_option)
     if is_dataset_dir(path) and not as_json:
         _print_dataset_manifest(path)
     failures: list[ReadError] = []
 
     def summaries(progress: Callable[[int, int], None] | None = None) -> list[dict]:
-        return [s.summary() for s in read_scenarios(path, format, on_error=failures.append, progress=progress)]
+        scenarios = read_scenarios(path, format, failures.append, progress, source_options=options)
+        return [s.summary() for s in scenarios]
 
     if as_json:
         rows = summaries()  # stdout carries JSON lines only
@@ -134,6 +140,19 @@ def _print_dataset_manifest(path: Path) -> None:
     )
 
 
+def _source_options(items: list[str]) -> dict:
+    """The parsed `--source-option`s, each checked against its format's options."""
+    from gendrive.data.sources import get_source
+
+    try:
+        options = parse_source_options(items)
+        for name, values in options.items():
+            get_source(name, values)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--source-option") from exc
+    return options
+
+
 @contextmanager
 def progress_bar(description: str) -> Iterator[Callable[[int, int], None]]:
     """A rich progress bar with ETA, driven by a `progress(done, total)` callback."""
@@ -163,6 +182,9 @@ def convert(
     ),
     format: str = typer.Option(None, "--format", "-f", help="Force one format for every input."),
     shard_size: int = typer.Option(256, "--shard-size", min=1, help="Target scenarios per shard."),
+    source_option: list[str] = typer.Option(
+        [], "--source-option", "-s", help="A reader option FORMAT.KEY=VALUE (repeatable), e.g. av2_sensor.future=15."
+    ),
 ) -> None:
     """Convert raw dataset files into a gendrive dataset: shards, manifest.json and failures.jsonl.
 
@@ -174,14 +196,27 @@ def convert(
         gendrive data convert ../shared/data --out data/converted --workers 2
 
         gendrive data convert waymo/*.tfrecord --out data/womd --format womd --shard-size 512
+
+        gendrive data convert av2/sensor/val --out data/av2-17s -s av2_sensor.future=15 -s av2_sensor.stride=10
+
+    Reader options (-s FORMAT.KEY=VALUE): av2_sensor history, future, stride [s] (how a log is cut; defaults 2, 8,
+    5); nuplan and openscene: the fields of NuPlanConfig / OpenSceneConfig (history_s, future_s, stride_s, ...).
     """
     from gendrive.data.convert import FAILURES
     from gendrive.data.convert import convert as run_convert
 
     try:
         with progress_bar("converting") as update:
-            summary = run_convert(sources, out, workers=workers, format=format, shard_size=shard_size, progress=update)
-    except ReadError as exc:  # the output folder holds something else
+            summary = run_convert(
+                sources,
+                out,
+                workers,
+                format,
+                shard_size,
+                progress=update,
+                source_options=_source_options(source_option),
+            )
+    except ValueError as exc:  # bad source options, or the output folder holds something else
         console.print(f"[red]error[/red]: {escape(str(exc))}")
         raise typer.Exit(code=2) from exc
     if summary.skipped_done:

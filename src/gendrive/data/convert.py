@@ -34,6 +34,7 @@ import traceback
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 from gendrive import __version__
 from gendrive.data.errors import ReadError
@@ -64,12 +65,13 @@ class ItemResult:
         return sum(f["records"] for f in self.failures)
 
 
-def read_item_rows(path: str, format: str) -> ItemResult:
+def read_item_rows(path: str, format: str, options: dict[str, Any] | None = None) -> ItemResult:
     """Read one input item into shard rows (runs in a worker process; never raises for bad input).
 
     Args:
         path: the item (a file, or a directory its format claims as a whole).
         format: the registered source name.
+        options: the source's options (`Source.with_options`), already checked.
     """
     result = ItemResult(path=path, format=format)
 
@@ -77,7 +79,7 @@ def read_item_rows(path: str, format: str) -> ItemResult:
         result.failures.append({"path": path, "format": format, "reason": reason, "records": int(records)})
 
     try:
-        for scenario in read_item(Path(path), get_source(format)):
+        for scenario in read_item(Path(path), get_source(format, options)):
             result.rows.append(shard_row(scenario))
     except ReadError as exc:
         fail(exc.reason, exc.records)
@@ -155,6 +157,18 @@ def _load_state(out: Path) -> _State:
     return _State(lines=lines, next_shard=max(numbers, default=-1) + 1)
 
 
+def _check_source_options(out: Path, source_options: dict[str, dict[str, Any]]) -> None:
+    """A resumed dataset must be read with the options its finished items were read with."""
+    manifest = out / MANIFEST
+    if not manifest.exists():
+        return
+    before = json.loads(manifest.read_text()).get("options", {}).get("source_options", {})
+    if before != json.loads(json.dumps(source_options)):
+        raise ReadError(
+            out, f"converted with source options {before}, now {source_options}: use the same, or another --out"
+        )
+
+
 def _append_line(out: Path, line: dict) -> None:
     with open(out / DONE, "a") as f:
         f.write(json.dumps(line) + "\n")
@@ -170,14 +184,14 @@ def _write_json_atomic(path: Path, obj, lines: bool = False) -> None:
 
 
 def _discover_all(
-    sources: Iterable[str | Path], out: Path, format: str | None
+    sources: Iterable[str | Path], out: Path, format: str | None, source_options: dict[str, dict[str, Any]]
 ) -> tuple[list[tuple], list[str], list[ItemResult]]:
     """(item path, format name) pairs of every source, without the output directory; the ignored files (inside
     folders); the failed results of sources that are files no format claims."""
     items, ignored, rejected, seen = [], [], [], set()
     out = out.resolve()
     for src in sources:
-        found = discover(src, format)
+        found = discover(src, format, source_options)
         for path, source in found.items:
             # a converted dataset is re-read shard by shard, so that no worker holds all of it
             paths = dataset_shards(path) if source.name == "gendrive" and path.is_dir() else [path]
@@ -201,6 +215,7 @@ def convert(
     format: str | None = None,
     shard_size: int = 256,
     progress: Callable[[int, int], None] | None = None,
+    source_options: dict[str, dict[str, Any]] | None = None,
 ) -> ConvertSummary:
     """Convert raw inputs into a dataset directory of shards; resumable (see the module docstring).
 
@@ -212,17 +227,21 @@ def convert(
         format: force one format for every input (`gendrive.data.sources` names); None detects per item.
         shard_size: target scenarios per shard.
         progress: called as progress(items done, items to do) at the start and after every item.
+        source_options: per-format reader options, {format: {key: value}} (`Source.with_options`: how logs are
+            cut into scenarios); saved in the manifest, and a resume must give the same.
 
     Returns:
         The counts over the whole dataset (this run and the runs it resumed).
     """
     if shard_size < 1:
         raise ValueError(f"shard_size must be >= 1, got {shard_size}")
+    source_options = source_options or {}
+    items, ignored, rejected = _discover_all(sources, Path(out), format, source_options)  # checks the options
     out = claim_output_dir(out, KIND, markers=(DONE,))
+    _check_source_options(out, source_options)
     state = _load_state(out)
-    items, ignored, rejected = _discover_all(sources, out, format)
     done = state.done_paths
-    todo = [(path, fmt) for path, fmt in items if path not in done]
+    todo = [(path, fmt, source_options.get(fmt)) for path, fmt in items if path not in done]
     if progress:
         progress(0, len(todo))
     rows: list[tuple] = []
@@ -261,7 +280,7 @@ def convert(
 
     summary = _summarise(out, state, ignored, skipped=skipped)
     _write_json_atomic(out / FAILURES, [f for line in state.lines for f in line["failures"]], lines=True)
-    _write_manifest(out, summary, sources, items, workers, format, shard_size)
+    _write_manifest(out, summary, sources, items, workers, format, shard_size, source_options)
     return summary
 
 
@@ -288,6 +307,7 @@ def _write_manifest(
     workers: int,
     format: str | None,
     shard_size: int,
+    source_options: dict[str, dict[str, Any]],
 ) -> None:
     by_format: dict[str, int] = {}
     for _, fmt in items:
@@ -306,6 +326,7 @@ def _write_manifest(
             "workers": workers,
             "format": format,
             "shard_size": shard_size,
+            "source_options": source_options,
         },
         "inputs": {"items": len(items), "by_format": by_format, "ignored": ignored},
         "counts": counts,

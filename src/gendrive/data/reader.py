@@ -6,6 +6,7 @@ import logging
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from gendrive.data.errors import ReadError, ScenarioError
 from gendrive.data.scenario import Scenario
@@ -33,21 +34,26 @@ class Discovery:
     rejected: list[ReadError] = field(default_factory=list)
 
 
-def discover(path: str | Path, format: str | None = None) -> Discovery:
+def discover(
+    path: str | Path, format: str | None = None, source_options: dict[str, dict[str, Any]] | None = None
+) -> Discovery:
     """Walk `path` (a file or directory, sorted, depth first) into input items.
 
     A directory that a format claims as a whole (an Argoverse 2 scenario folder, a converted dataset) is one item.
     With `format`, that format alone is asked; a file it does not claim is still an item of that format, so that
-    a forced format reports a wrong file as a failure instead of skipping it.
+    a forced format reports a wrong file as a failure instead of skipping it. `source_options` ({format: {key:
+    value}}, `Source.with_options`) configure the sources of the items; they are checked first (`ValueError`).
     """
     path = Path(path)
+    configured = {name: get_source(name, options) for name, options in (source_options or {}).items()}
     if not path.exists():
         raise ReadError(path, "no such file or directory")
     found = Discovery()
-    forced = get_source(format) if format else None
+    forced = (configured.get(format) or get_source(format)) if format else None
 
     def visit(p: Path, top: bool) -> None:
         source = forced if forced and forced.claims(p) else (None if forced else detect_source(p))
+        source = configured.get(source.name, source) if source is not None else None
         if source is not None:
             found.items.append((p, source))
         elif p.is_dir():
@@ -102,6 +108,7 @@ def read_scenarios(
     format: str | None = None,
     on_error: Callable[[ReadError], None] | None = None,
     progress: Callable[[int, int], None] | None = None,
+    source_options: dict[str, dict[str, Any]] | None = None,
 ) -> Iterator[Scenario]:
     """Yield the scenarios in a file or a directory, the format detected automatically.
 
@@ -113,13 +120,15 @@ def read_scenarios(
             if `path` is a directory of items.
         progress: called as `progress(done, total)` after each input item (read or failed), e.g. to drive a
             progress bar.
+        source_options: per-format reader options, {format: {key: value}} (`Source.with_options`), e.g.
+            `{"av2_sensor": {"future": 15.0}}` to cut sensor logs into 2 s + 15 s scenarios.
 
     Example:
         >>> from gendrive.data import read_scenarios
         >>> for scenario in read_scenarios("../shared/data/womd_gpudrive_json"):  # doctest: +SKIP
         ...     print(scenario.scenario_id, scenario.num_agents)
     """
-    found = discover(path, format)
+    found = discover(path, format, source_options)
     single = len(found.items) == 1 and Path(path) == found.items[0][0]
     for rejected in found.rejected:
         if on_error is None:

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from gendrive.data import ReadError, read_scenarios
+from gendrive.data.options import parse_key_values
 from gendrive.data.scenario import Scenario
 from gendrive.planning import get_planner, planner_factory
 from gendrive.planning.base import Planner
@@ -72,23 +73,7 @@ class EvalConfig:
 
     def planner_options(self) -> dict[str, Any]:
         """The keyword options of the planner factory (None values are dropped by `get_planner`)."""
-        return {"checkpoint": self.checkpoint, "samples": self.samples, **parse_planner_options(self.options)}
-
-
-def parse_planner_options(items: tuple[str, ...] | list[str]) -> dict[str, Any]:
-    """`key=value` strings -> options; a value is parsed as JSON (numbers, true/false, null, lists) when it can
-    be, else kept as a string (`select=pdm`)."""
-    options: dict[str, Any] = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        if not sep or not key.strip():
-            raise ValueError(f"planner options are key=value, got {item!r}")
-        try:
-            value = json.loads(text)
-        except json.JSONDecodeError:
-            value = text
-        options[key.strip()] = tuple(value) if isinstance(value, list) else value
-    return options
+        return {"checkpoint": self.checkpoint, "samples": self.samples, **parse_key_values(self.options)}
 
 
 def check_planner_options(name: str, factory: Callable[..., Planner], options: dict[str, Any]) -> None:

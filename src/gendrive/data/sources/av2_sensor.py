@@ -29,12 +29,14 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.feather as feather
 
 from gendrive.data.errors import ReadError, ScenarioError
+from gendrive.data.options import replace_fields
 from gendrive.data.resample import finite_difference_velocity, resample_tracks
 from gendrive.data.roadmap import RoadMap, TrafficLights
 from gendrive.data.scenario import AgentTracks, AgentType, Scenario
@@ -87,6 +89,14 @@ class LogSlicing:
     history: float = 2.0
     future: float = 8.0
     stride: float = 5.0
+
+    def __post_init__(self) -> None:
+        for name in ("history", "future", "stride"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and np.isfinite(value) and value >= 0):
+                raise ValueError(f"LogSlicing.{name} must be a non-negative number of seconds, got {value!r}")
+        if self.stride == 0:
+            raise ValueError("LogSlicing.stride must be positive")
 
     def steps(self, dt: float) -> tuple[int, int, int]:
         """(steps per scenario, current index, stride in steps) on a grid of `dt` seconds."""
@@ -315,6 +325,10 @@ class Av2SensorLogs(Source):
 
     def __init__(self, slicing: LogSlicing | None = None):
         self.slicing = slicing or LogSlicing()
+
+    def with_options(self, **options: Any) -> Av2SensorLogs:
+        """A copy reading with these fields of `Av2SensorLogs.slicing` replaced."""
+        return Av2SensorLogs(replace_fields(self.slicing, options, f"format {self.name!r}"))
 
     def claims(self, path: Path) -> bool:
         return path.is_dir() and (path / POSE_FILE).exists() and annotation_file(path) is not None

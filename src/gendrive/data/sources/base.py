@@ -5,6 +5,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 from gendrive.data.scenario import Scenario
 
@@ -32,6 +33,13 @@ class Source(ABC):
     def read(self, path: Path) -> Iterator[Scenario]:
         """Yield the scenarios of one input item."""
 
+    def with_options(self, **options: Any) -> Source:
+        """This source reading with `options` (e.g. how a long log is cut into scenarios): a new instance for a
+        source that has options, `ValueError` for a key it does not take. This base takes none."""
+        if options:
+            raise ValueError(f"format {self.name!r} takes no options (given {', '.join(sorted(options))})")
+        return self
+
 
 _REGISTRY: dict[str, Source] = {}
 
@@ -46,11 +54,13 @@ def register(source: Source) -> Source:
     return source
 
 
-def get_source(name: str) -> Source:
+def get_source(name: str, options: dict[str, Any] | None = None) -> Source:
+    """The registered source `name`, configured with `options` (`Source.with_options`) when given."""
     try:
-        return _REGISTRY[name]
+        source = _REGISTRY[name]
     except KeyError:
         raise ValueError(f"unknown format {name!r}; known formats: {', '.join(sorted(_REGISTRY))}") from None
+    return source.with_options(**options) if options else source
 
 
 def all_sources() -> list[Source]:

@@ -28,10 +28,12 @@ import logging
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from gendrive.data.errors import ReadError
+from gendrive.data.options import replace_fields
 from gendrive.data.scenario import Scenario
 from gendrive.data.sources.assemble import EgoRule
 from gendrive.data.sources.base import Source
@@ -159,6 +161,10 @@ class NuPlanLogSource(Source):
 
     def __init__(self, config: NuPlanConfig | None = None):
         self.config = config or NuPlanConfig()
+
+    def with_options(self, **options: Any) -> NuPlanLogSource:
+        """A copy reading with these fields of `NuPlanLogSource.config` replaced."""
+        return NuPlanLogSource(replace_fields(self.config, options, f"format {self.name!r}"))
 
     def claims(self, path: Path) -> bool:
         return path.is_file() and path.suffix == ".db"

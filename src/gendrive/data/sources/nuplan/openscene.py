@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from gendrive.data.errors import ReadError
+from gendrive.data.options import replace_fields
 from gendrive.data.roadmap import SignalState
 from gendrive.data.safe_pickle import safe_load
 from gendrive.data.scenario import Scenario
@@ -277,6 +278,10 @@ class OpenSceneSource(Source):
 
     def __init__(self, config: OpenSceneConfig | None = None):
         self.config = config or OpenSceneConfig()
+
+    def with_options(self, **options: Any) -> OpenSceneSource:
+        """A copy reading with these fields of `OpenSceneSource.config` replaced."""
+        return OpenSceneSource(replace_fields(self.config, options, f"format {self.name!r}"))
 
     def claims(self, path: Path) -> bool:
         return path.is_file() and path.suffix == ".pkl" and looks_like_list_pickle(path)
