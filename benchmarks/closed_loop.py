@@ -104,7 +104,7 @@ def time_pool(folder: Path, count: int, planner: str, tracker: str, workers: int
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scenarios", type=int, default=8)
     parser.add_argument("--agents", type=int, default=30)
     parser.add_argument("--real", type=Path, default=REAL_DATA if REAL_DATA.exists() else None)

@@ -91,7 +91,7 @@ def compare(a: dict[str, np.ndarray], b: dict[str, np.ndarray], map_ego_rules: b
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("before", type=Path)
     parser.add_argument("after", type=Path)
     parser.add_argument("--ego-rules", action="store_true", help="map old ego-rule texts to the new vocabulary")

@@ -23,7 +23,7 @@ RESULT = Path(__file__).parent / "results" / "demo.json"
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default="runs/demo")
     parser.add_argument("--force", action="store_true")
     args = parser.parse_args()

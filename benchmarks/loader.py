@@ -51,7 +51,7 @@ def throughput(cache: Path, batch_size: int, block_size: int, num_workers: int, 
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--cache", type=Path, required=True)
     parser.add_argument("--seconds", type=float, default=3.0)
     parser.add_argument("--result", type=Path, default=ROOT / "benchmarks" / "results" / "loader.json")

@@ -631,14 +631,18 @@ def move_sample(sample: dict, angle: float, shift: tuple[float, float]) -> dict:
 
 
 if __name__ == "__main__":  # python -m gendrive.testing DIR: write the example scenes as a gendrive dataset
-    import sys
+    import argparse
     from pathlib import Path
 
     from gendrive.data.shards import write_shard
 
-    if len(sys.argv) != 2:
-        sys.exit("usage: python -m gendrive.testing OUT_DIR")
-    out_dir = Path(sys.argv[1])
+    parser = argparse.ArgumentParser(
+        prog="python -m gendrive.testing",
+        description="Write the example scenes built in code (example_scenarios) as a gendrive dataset.",
+        epilog="example: python -m gendrive.testing runs/synthetic && gendrive data info runs/synthetic",
+    )
+    parser.add_argument("out_dir", type=Path, help="the dataset folder to write (one shard)")
+    out_dir = parser.parse_args().out_dir
     out_dir.mkdir(parents=True, exist_ok=True)
     count = write_shard(out_dir / "shard-00000.arrow", example_scenarios())
     print(f"wrote {count} scenarios to {out_dir}")

@@ -84,3 +84,14 @@ def test_a_lone_file_no_reader_claims_is_a_failure_for_convert_and_an_error_for_
     assert convert([stray], tmp_path / "out").skipped_done == 1  # recorded once, not again on resume
     result = CliRunner().invoke(app, ["data", "cache", str(stray), "--out", str(tmp_path / "cache"), "-j", "1"])
     assert result.exit_code == 2 and "unrecognised format" in result.output
+
+
+def test_two_runs_into_one_dataset_give_a_manifest_of_both(tmp_path, converted):
+    more = tmp_path / "more"
+    more.mkdir()
+    write_shard(more / "shard-00000.arrow", [make_scenario(straight_road(), [AgentSpec(x=20)], scenario_id="b")])
+    summary = convert([more], converted)
+    manifest = json.loads((converted / "manifest.json").read_text())
+    assert manifest["options"]["sources"] == [str((tmp_path / "raw").resolve()), str(more.resolve())]
+    assert manifest["inputs"]["items"] == summary.items_read == 2
+    assert manifest["inputs"]["by_format"] == {"gendrive": 2}

@@ -134,9 +134,8 @@ def test_round_trip_reproduces_real_logged_trajectories(data_root):
     root = data_root / "womd_gpudrive_json"
     if not root.exists():
         pytest.skip(f"real data not available at {root}")
-    scenarios = [s for path in sorted(root.iterdir())[:30] for s in read_scenarios(path, on_error=lambda e: None)]
-    if not scenarios:
-        pytest.skip("no reader for womd_gpudrive_json on this branch yet (gendrive.data.read_scenarios found none)")
+    scenarios = [s for path in sorted(root.iterdir())[:30] for s in read_scenarios(path)]  # a read error fails
+    assert len(scenarios) == 30
     currents, futures, valids = [], [], []
     for s in scenarios:
         steps = s.current_index + round(0.5 / s.dt) * np.arange(11)

@@ -15,8 +15,7 @@ from gendrive.sim.simulator import SimulationConfig, Simulator
 @pytest.fixture(scope="module")
 def scenarios():
     found = list(itertools.islice(read_scenarios(shared_data("nuscenes_scenarionet_pkl")), 3))
-    if not found:
-        pytest.skip("no reader for nuscenes_scenarionet_pkl in this installation")
+    assert len(found) == 3, "the ScenarioNet reader should read the nuScenes scenes"
     return found
 
 

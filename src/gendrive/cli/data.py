@@ -19,7 +19,14 @@ from gendrive.data import ReadError, read_scenarios
 from gendrive.data.options import parse_source_options
 from gendrive.data.shards import is_dataset_dir, read_manifest
 
-app = typer.Typer(help="Inspect, convert, synthesise and cache driving datasets.", no_args_is_help=True)
+app = typer.Typer(
+    help="Inspect, convert, synthesise and cache driving datasets.\n\n"
+    "Examples:\n\n"
+    "    gendrive data convert ../shared/data --out data/converted -j 2\n\n"
+    "    gendrive data cache data/converted --out data/cache --config paper\n\n"
+    "    gendrive data synth --out data/synth --scenarios 200 --seed 0",
+    no_args_is_help=True,
+)
 console = Console()
 _SHOW_IGNORED = 10
 

@@ -16,7 +16,12 @@ from gendrive.cli.eval import eval_command
 app = typer.Typer(
     name="gendrive",
     help="Gen-Drive: generate future driving scenes with diffusion, score them with a learned reward, fine-tune "
-    "with DDPO, and judge plans closed-loop with nuPlan's metrics.",
+    "with DDPO, and judge plans closed-loop with nuPlan's metrics.\n\n"
+    "Examples:\n\n"
+    "    gendrive demo --out runs/demo   # the whole pipeline on embedded SUMO data\n\n"
+    "    gendrive data info ../shared/data/womd_gpudrive_json\n\n"
+    "    gendrive eval --data runs/demo/data/eval --planner pdm_closed -j 2 --out runs/eval/pdm\n\n"
+    "Every command has --help with its own examples.",
     no_args_is_help=True,
     add_completion=False,
     rich_markup_mode="markdown",

@@ -89,7 +89,9 @@ def render(
 
     suffix = out.suffix.lower()
     if suffix not in (*STILL_FORMATS, ".gif"):
-        raise typer.BadParameter(f"unsupported output type {suffix or '(none)'!r}; use .png, .pdf, .svg or .gif")
+        raise typer.BadParameter(
+            f"unsupported output type {suffix or '(none)'!r}; use one of {', '.join((*STILL_FORMATS, '.gif'))}"
+        )
     try:
         scenario = find_scenario(path, scenario_id, format)
     except ReadError as exc:

@@ -8,7 +8,13 @@ import typer
 
 from gendrive.train.args import TrainArgs
 
-app = typer.Typer(help="Train the Gen-Drive networks.", no_args_is_help=True)
+app = typer.Typer(
+    help="Train the Gen-Drive networks.\n\n"
+    "Examples:\n\n"
+    "    gendrive train base --data data/cache-small --out runs/base-small --config small\n\n"
+    "    torchrun --nproc_per_node 8 -m gendrive train base --data data/cache --out runs/base --config paper",
+    no_args_is_help=True,
+)
 _D = TrainArgs()
 
 

@@ -280,7 +280,7 @@ def convert(
 
     summary = _summarise(out, state, ignored, skipped=skipped)
     _write_json_atomic(out / FAILURES, [f for line in state.lines for f in line["failures"]], lines=True)
-    _write_manifest(out, summary, sources, items, workers, format, shard_size, source_options)
+    _write_manifest(out, summary, sources, state, workers, format, shard_size, source_options)
     return summary
 
 
@@ -303,17 +303,23 @@ def _write_manifest(
     out: Path,
     summary: ConvertSummary,
     sources: list,
-    items: list[tuple],
+    state: _State,
     workers: int,
     format: str | None,
     shard_size: int,
     source_options: dict[str, dict[str, Any]],
 ) -> None:
+    """The manifest of the whole dataset: the inputs and sources of every run that wrote to it, not only this one."""
+    previous = json.loads((out / MANIFEST).read_text()) if (out / MANIFEST).exists() else {}
+
+    def union(before: list[str], now: list[str]) -> list[str]:
+        return list(dict.fromkeys([*before, *now]))
+
     by_format: dict[str, int] = {}
-    for _, fmt in items:
-        by_format[fmt] = by_format.get(fmt, 0) + 1
+    for item in (item for line in state.lines for item in line["items"]):
+        by_format[item["format"]] = by_format.get(item["format"], 0) + 1
     counts = asdict(summary)
-    ignored = counts.pop("ignored")
+    ignored = union(previous.get("inputs", {}).get("ignored", []), counts.pop("ignored"))
     counts.pop("skipped_done")
     manifest = {
         "kind": KIND,
@@ -321,14 +327,14 @@ def _write_manifest(
         "format_versions": {"scenario_payload": FORMAT_VERSION, "shard_columns": SCHEMA.names},
         "updated": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "options": {
-            "sources": [str(Path(s).resolve()) for s in sources],
+            "sources": union(previous.get("options", {}).get("sources", []), [str(Path(x).resolve()) for x in sources]),
             "out": str(out.resolve()),
             "workers": workers,
             "format": format,
             "shard_size": shard_size,
             "source_options": source_options,
         },
-        "inputs": {"items": len(items), "by_format": by_format, "ignored": ignored},
+        "inputs": {"items": sum(by_format.values()), "by_format": by_format, "ignored": ignored},
         "counts": counts,
         "summary": summary.line(),
         "shards": [p.name for p in dataset_shards(out)],

@@ -13,7 +13,7 @@ Regenerate the committed picture with:
 
 from __future__ import annotations
 
-import sys
+import argparse
 from pathlib import Path
 
 from matplotlib.axes import Axes
@@ -181,10 +181,13 @@ def draw_system_diagram() -> Figure:
 
 def main(argv: list[str] | None = None) -> None:
     """`python -m gendrive.report.diagram OUT.png`: write the diagram (png, pdf or svg by suffix)."""
-    args = sys.argv[1:] if argv is None else argv
-    if len(args) != 1:
-        raise SystemExit("usage: python -m gendrive.report.diagram OUT.png")
-    out = Path(args[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m gendrive.report.diagram",
+        description="Draw the Gen-Drive system diagram (the README's picture).",
+        epilog="example: python -m gendrive.report.diagram docs/img/system.png",
+    )
+    parser.add_argument("out", type=Path, help="the image to write (.png, .pdf or .svg)")
+    out = parser.parse_args(argv).out
     out.parent.mkdir(parents=True, exist_ok=True)
     draw_system_diagram().savefig(out)
     print(f"wrote {out}")
