@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import typer
@@ -28,7 +29,9 @@ def eval_command(
     ),
     replan_hz: float = typer.Option(1.0, "--replan-hz", help="Planner calls per second (1 as in the paper)."),
     tracker: str = typer.Option("ilqr", "--tracker", help="Trajectory tracker: ilqr (the paper's) or lqr."),
-    workers: int = typer.Option(1, "--workers", "-j", help="Local worker processes."),
+    workers: int = typer.Option(
+        None, "--workers", "-j", min=1, help="Local worker processes [default: one per core]; 1 runs inline."
+    ),
     ray: str = typer.Option(None, "--ray", help="Ray cluster address (needs pip install 'gendrive[ray]')."),
     limit: int = typer.Option(None, "--limit", help="Evaluate only the first K scenarios."),
     format: str = typer.Option(None, "--format", "-f", help="Force the input format."),
@@ -51,8 +54,9 @@ def eval_command(
     """
     if tracker not in ("ilqr", "lqr"):
         raise typer.BadParameter("choose ilqr or lqr", param_hint="--tracker")
-    if ray and workers > 1:
+    if ray and workers is not None:
         raise typer.BadParameter("give either --workers or --ray", param_hint="--ray")
+    workers = 1 if ray else workers or os.cpu_count() or 1
     config = EvalConfig(
         data=str(data),
         planner=planner,
