@@ -13,6 +13,12 @@ def test_diagram_is_written_with_the_canvas_aspect(tmp_path):
     assert abs(width / height - WIDTH / HEIGHT) < 0.01
 
 
-def test_diagram_command_needs_an_output_path():
-    with pytest.raises(SystemExit, match="usage"):
+def test_diagram_command_needs_an_output_path_and_help_writes_nothing(capsys, tmp_path, monkeypatch):
+    with pytest.raises(SystemExit) as exit_info:
         main([])
+    assert exit_info.value.code == 2 and "usage: python -m gendrive.report.diagram" in capsys.readouterr().err
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--help"])
+    assert exit_info.value.code == 0 and "example:" in capsys.readouterr().out
+    assert list(tmp_path.iterdir()) == []
