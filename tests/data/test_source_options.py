@@ -54,6 +54,9 @@ def test_convert_records_the_options_and_a_resume_with_others_is_refused(tmp_pat
     assert convert([raw], tmp_path / "out", source_options=options).skipped_done == 1
     with pytest.raises(ReadError, match="converted with source options"):
         convert([raw], tmp_path / "out")
+    (tmp_path / "out" / "manifest.json").unlink()  # as if the first run had died before writing its manifest
+    with pytest.raises(ReadError, match="converted with source options"):
+        convert([raw], tmp_path / "out")
 
 
 def test_cli_checks_source_options_before_any_work(tmp_path):

@@ -15,6 +15,8 @@ Layout of the output directory:
   no duplicates, no loss.
 - `failures.jsonl`: one line per input that could not be read (or per bad record group of a container):
   `path`, `format`, `reason`, `records` (how many scenarios it stands for).
+- `source_options.json`: the readers' options (`-s FORMAT.KEY=VALUE`) the dataset is read with; a resume must give
+  the same.
 - `manifest.json`: inputs, counts, format versions, gendrive version and the options of the last run.
 
 Counting: every input record is either written or failed (`read = written + failed`, for items and scenarios).
@@ -46,6 +48,7 @@ from gendrive.data.shards import MANIFEST, SCHEMA, dataset_shards, read_shard_in
 from gendrive.data.sources import get_source
 
 DONE = "done.jsonl"
+SOURCE_OPTIONS = "source_options.json"
 KIND = "gendrive converted dataset"
 FAILURES = "failures.jsonl"
 _SHARD_NAME = re.compile(r"shard-(\d+)\.arrow$")
@@ -158,15 +161,15 @@ def _load_state(out: Path) -> _State:
 
 
 def _check_source_options(out: Path, source_options: dict[str, dict[str, Any]]) -> None:
-    """A resumed dataset must be read with the options its finished items were read with."""
-    manifest = out / MANIFEST
-    if not manifest.exists():
+    """Record the source options of a new dataset in `SOURCE_OPTIONS`; a resumed one must be read with the
+    options its finished items were read with."""
+    path, given = out / SOURCE_OPTIONS, json.loads(json.dumps(source_options))
+    if not path.exists():
+        _write_json_atomic(path, given)
         return
-    before = json.loads(manifest.read_text()).get("options", {}).get("source_options", {})
-    if before != json.loads(json.dumps(source_options)):
-        raise ReadError(
-            out, f"converted with source options {before}, now {source_options}: use the same, or another --out"
-        )
+    before = json.loads(path.read_text())
+    if before != given:
+        raise ReadError(out, f"converted with source options {before}, now {given}: use the same, or another --out")
 
 
 def _append_line(out: Path, line: dict) -> None:
