@@ -16,18 +16,31 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from gendrive.data import ReadError, read_scenarios
+from gendrive.data.options import parse_source_options
 from gendrive.data.shards import is_dataset_dir, read_manifest
 
-app = typer.Typer(help="Inspect, convert, synthesise and cache driving datasets.", no_args_is_help=True)
+app = typer.Typer(
+    help="Inspect, convert, synthesise and cache driving datasets.\n\n"
+    "Examples:\n\n"
+    "    gendrive data convert ../shared/data --out data/converted -j 2\n\n"
+    "    gendrive data cache data/converted --out data/cache --config paper\n\n"
+    "    gendrive data synth --out data/synth --scenarios 200 --seed 0",
+    no_args_is_help=True,
+)
 console = Console()
 _SHOW_IGNORED = 10
 
 
 @app.command("info")
 def info(
-    path: Path = typer.Argument(..., help="A scenario file, a folder of them, or a converted dataset.", exists=True),
+    path: Path = typer.Argument(
+        ..., help="A scenario file, a folder of them, a converted dataset or a sample cache.", exists=True
+    ),
     format: str = typer.Option(None, "--format", "-f", help="Force a format instead of detecting it."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object per scenario instead of a table."),
+    source_option: list[str] = typer.Option(
+        [], "--source-option", "-s", help="A reader option FORMAT.KEY=VALUE (repeatable), e.g. av2_sensor.future=15."
+    ),
 ) -> None:
     """Print per-scenario agents, steps, ego and map element counts by type.
 
@@ -36,13 +49,19 @@ def info(
         gendrive data info ../shared/data/womd_gpudrive_json
 
         gendrive data info ../shared/data/nuscenes_scenarionet_pkl --json
+
+        gendrive data info data/cache   # a sample cache: its config, source and samples per split
     """
+    if _print_sample_cache(path, as_json):
+        return
+    options = _source_options(source_option)
     if is_dataset_dir(path) and not as_json:
         _print_dataset_manifest(path)
     failures: list[ReadError] = []
 
     def summaries(progress: Callable[[int, int], None] | None = None) -> list[dict]:
-        return [s.summary() for s in read_scenarios(path, format, on_error=failures.append, progress=progress)]
+        scenarios = read_scenarios(path, format, failures.append, progress, source_options=options)
+        return [s.summary() for s in scenarios]
 
     if as_json:
         rows = summaries()  # stdout carries JSON lines only
@@ -80,6 +99,28 @@ def info(
         raise typer.Exit(code=1)
 
 
+def _print_sample_cache(path: Path, as_json: bool) -> bool:
+    """Print the summary of a sample cache (`gendrive data cache` output); False when `path` is not one."""
+    from gendrive.features.cache import KIND
+
+    manifest = read_manifest(path) if path.is_dir() else {}
+    if manifest.get("kind") != KIND:
+        return False
+    samples = {split: len(columns["step"]) for split, columns in manifest["samples"].items()}
+    if as_json:
+        keys = ("kind", "config_name", "config", "options", "source", "counts", "bytes_per_sample")
+        typer.echo(json.dumps({**{k: manifest.get(k) for k in keys}, "samples": samples}))
+        return True
+    source = manifest.get("source", {})
+    console.print(
+        f"[bold]{path}[/bold]: sample cache (config {manifest.get('config_name', '?')}, "
+        f"gendrive {manifest.get('gendrive_version', '?')}, created {manifest.get('created', '?')})\n"
+        f"  source: {escape(str(source.get('path', '?')))}\n"
+        f"  {manifest.get('summary', '')}"
+    )
+    return True
+
+
 def _print_dataset_manifest(path: Path) -> None:
     """The manifest summary and failure count of a converted (or synthesised) dataset."""
     manifest = read_manifest(path)
@@ -104,6 +145,19 @@ def _print_dataset_manifest(path: Path) -> None:
         f"  {manifest.get('summary', '')}\n"
         f"  {len(manifest.get('shards', []))} shards; {num_failures} failures listed in {failures}"
     )
+
+
+def _source_options(items: list[str]) -> dict:
+    """The parsed `--source-option`s, each checked against its format's options."""
+    from gendrive.data.sources import get_source
+
+    try:
+        options = parse_source_options(items)
+        for name, values in options.items():
+            get_source(name, values)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--source-option") from exc
+    return options
 
 
 @contextmanager
@@ -135,6 +189,9 @@ def convert(
     ),
     format: str = typer.Option(None, "--format", "-f", help="Force one format for every input."),
     shard_size: int = typer.Option(256, "--shard-size", min=1, help="Target scenarios per shard."),
+    source_option: list[str] = typer.Option(
+        [], "--source-option", "-s", help="A reader option FORMAT.KEY=VALUE (repeatable), e.g. av2_sensor.future=15."
+    ),
 ) -> None:
     """Convert raw dataset files into a gendrive dataset: shards, manifest.json and failures.jsonl.
 
@@ -146,19 +203,29 @@ def convert(
         gendrive data convert ../shared/data --out data/converted --workers 2
 
         gendrive data convert waymo/*.tfrecord --out data/womd --format womd --shard-size 512
+
+        gendrive data convert av2/sensor/val --out data/av2-17s -s av2_sensor.future=15 -s av2_sensor.stride=10
+
+    Reader options (-s FORMAT.KEY=VALUE): av2_sensor history, future, stride [s] (how a log is cut; defaults 2, 8,
+    5); nuplan and openscene: the fields of NuPlanConfig / OpenSceneConfig (history_s, future_s, stride_s, ...).
     """
     from gendrive.data.convert import FAILURES
     from gendrive.data.convert import convert as run_convert
 
-    with progress_bar("converting") as update:
-        summary = run_convert(
-            sources,
-            out,
-            workers=workers,
-            format=format,
-            shard_size=shard_size,
-            progress=update,
-        )
+    try:
+        with progress_bar("converting") as update:
+            summary = run_convert(
+                sources,
+                out,
+                workers,
+                format,
+                shard_size,
+                progress=update,
+                source_options=_source_options(source_option),
+            )
+    except ValueError as exc:  # bad source options, or the output folder holds something else
+        console.print(f"[red]error[/red]: {escape(str(exc))}")
+        raise typer.Exit(code=2) from exc
     if summary.skipped_done:
         console.print(f"resumed: {summary.skipped_done} items were already done")
     if summary.ignored:
@@ -209,7 +276,7 @@ def cache(
         with progress_bar("caching") as update:
             summary = build_cache(dataset, out, options, workers=workers, progress=update)
     except ValueError as exc:
-        console.print(f"[red]error[/red]: {exc}")
+        console.print(f"[red]error[/red]: {escape(str(exc))}")
         raise typer.Exit(code=2) from exc
     if summary.units_skipped:
         console.print(f"resumed: {summary.units_skipped} of {summary.units} work units were already done")

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from gendrive.sim.evaluate import EvalConfig, evaluate
@@ -27,17 +29,23 @@ def eval_command(
     ),
     replan_hz: float = typer.Option(1.0, "--replan-hz", help="Planner calls per second (1 as in the paper)."),
     tracker: str = typer.Option("ilqr", "--tracker", help="Trajectory tracker: ilqr (the paper's) or lqr."),
-    workers: int = typer.Option(1, "--workers", "-j", help="Local worker processes."),
+    workers: int = typer.Option(
+        None, "--workers", "-j", min=1, help="Local worker processes [default: one per core]; 1 runs inline."
+    ),
     ray: str = typer.Option(None, "--ray", help="Ray cluster address (needs pip install 'gendrive[ray]')."),
     limit: int = typer.Option(None, "--limit", help="Evaluate only the first K scenarios."),
     format: str = typer.Option(None, "--format", "-f", help="Force the input format."),
-    render_worst: int = typer.Option(0, "--render-worst", help="Write BEV GIFs of the K lowest-scoring scenarios."),
+    render_worst: int = typer.Option(
+        0, "--render-worst", min=0, help="Write BEV GIFs of the K lowest-scoring scenarios into OUT/worst."
+    ),
 ) -> None:
     """Simulate a planner closed loop on every scenario of a dataset and score it like nuPlan (CLS-NR).
 
     Examples:
 
         gendrive eval --data runs/synth --planner log_replay --out runs/eval/log_replay
+
+        gendrive eval --data runs/synth --planner idm -j 2 --render-worst 3 --out runs/eval/idm
 
         gendrive eval --data runs/synth --planner constant_velocity --tracker lqr -j 2 --limit 20 --out runs/eval/cv
 
@@ -46,8 +54,9 @@ def eval_command(
     """
     if tracker not in ("ilqr", "lqr"):
         raise typer.BadParameter("choose ilqr or lqr", param_hint="--tracker")
-    if ray and workers > 1:
+    if ray and workers is not None:
         raise typer.BadParameter("give either --workers or --ray", param_hint="--ray")
+    workers = 1 if ray else workers or os.cpu_count() or 1
     config = EvalConfig(
         data=str(data),
         planner=planner,
@@ -60,7 +69,6 @@ def eval_command(
         ray_address=ray,
         limit=limit,
         format=format,
-        render_worst=render_worst,
     )
     columns = (
         TextColumn("[bold]{task.description}"),
@@ -79,9 +87,20 @@ def eval_command(
         try:
             summary = evaluate(config, out, progress=update)
         except (ValueError, RuntimeError) as exc:
-            console.print(f"[red]error:[/red] {exc}")
+            console.print(f"[red]error:[/red] {escape(str(exc))}")
             raise typer.Exit(code=1) from exc
     keys = ("scenarios_given", "scenarios_scored", "scenarios_errored", "score", "collision", "progress")
     console.print(json.dumps({k: summary[k] for k in keys}, indent=2))
+    if summary["scenarios_given"] == 0:
+        console.print(
+            f"[red]error:[/red] no scenarios in {escape(str(data))}: no reader claims its files (a sample cache "
+            "holds training samples, not scenarios: give the dataset it was built from)"
+        )
     if summary["scenarios_scored"] == 0:
         raise typer.Exit(code=1)
+    if render_worst > 0:
+        from gendrive.report.worst_cases import render_worst as write_worst_gifs  # matplotlib only when asked
+
+        with console.status(f"rendering the {render_worst} lowest-scoring scenarios"):
+            gifs = write_worst_gifs(config, out, render_worst)
+        console.print(f"wrote {len(gifs)} GIFs to {out / 'worst'}")

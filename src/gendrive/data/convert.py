@@ -15,6 +15,8 @@ Layout of the output directory:
   no duplicates, no loss.
 - `failures.jsonl`: one line per input that could not be read (or per bad record group of a container):
   `path`, `format`, `reason`, `records` (how many scenarios it stands for).
+- `source_options.json`: the readers' options (`-s FORMAT.KEY=VALUE`) the dataset is read with; a resume must give
+  the same.
 - `manifest.json`: inputs, counts, format versions, gendrive version and the options of the last run.
 
 Counting: every input record is either written or failed (`read = written + failed`, for items and scenarios).
@@ -34,9 +36,11 @@ import traceback
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 from gendrive import __version__
 from gendrive.data.errors import ReadError
+from gendrive.data.outdir import claim_output_dir
 from gendrive.data.parallel import ordered_map
 from gendrive.data.reader import discover, read_item
 from gendrive.data.serialize import FORMAT_VERSION
@@ -44,6 +48,8 @@ from gendrive.data.shards import MANIFEST, SCHEMA, dataset_shards, read_shard_in
 from gendrive.data.sources import get_source
 
 DONE = "done.jsonl"
+SOURCE_OPTIONS = "source_options.json"
+KIND = "gendrive converted dataset"
 FAILURES = "failures.jsonl"
 _SHARD_NAME = re.compile(r"shard-(\d+)\.arrow$")
 
@@ -62,12 +68,13 @@ class ItemResult:
         return sum(f["records"] for f in self.failures)
 
 
-def read_item_rows(path: str, format: str) -> ItemResult:
+def read_item_rows(path: str, format: str, options: dict[str, Any] | None = None) -> ItemResult:
     """Read one input item into shard rows (runs in a worker process; never raises for bad input).
 
     Args:
         path: the item (a file, or a directory its format claims as a whole).
         format: the registered source name.
+        options: the source's options (`Source.with_options`), already checked.
     """
     result = ItemResult(path=path, format=format)
 
@@ -75,7 +82,7 @@ def read_item_rows(path: str, format: str) -> ItemResult:
         result.failures.append({"path": path, "format": format, "reason": reason, "records": int(records)})
 
     try:
-        for scenario in read_item(Path(path), get_source(format)):
+        for scenario in read_item(Path(path), get_source(format, options)):
             result.rows.append(shard_row(scenario))
     except ReadError as exc:
         fail(exc.reason, exc.records)
@@ -153,6 +160,18 @@ def _load_state(out: Path) -> _State:
     return _State(lines=lines, next_shard=max(numbers, default=-1) + 1)
 
 
+def _check_source_options(out: Path, source_options: dict[str, dict[str, Any]]) -> None:
+    """Record the source options of a new dataset in `SOURCE_OPTIONS`; a resumed one must be read with the
+    options its finished items were read with."""
+    path, given = out / SOURCE_OPTIONS, json.loads(json.dumps(source_options))
+    if not path.exists():
+        _write_json_atomic(path, given)
+        return
+    before = json.loads(path.read_text())
+    if before != given:
+        raise ReadError(out, f"converted with source options {before}, now {given}: use the same, or another --out")
+
+
 def _append_line(out: Path, line: dict) -> None:
     with open(out / DONE, "a") as f:
         f.write(json.dumps(line) + "\n")
@@ -167,12 +186,15 @@ def _write_json_atomic(path: Path, obj, lines: bool = False) -> None:
     os.replace(tmp, path)
 
 
-def _discover_all(sources: Iterable[str | Path], out: Path, format: str | None) -> tuple[list[tuple], list[str]]:
-    """(item path, format name) pairs of every source, without the output directory, and the ignored files."""
-    items, ignored, seen = [], [], set()
+def _discover_all(
+    sources: Iterable[str | Path], out: Path, format: str | None, source_options: dict[str, dict[str, Any]]
+) -> tuple[list[tuple], list[str], list[ItemResult]]:
+    """(item path, format name) pairs of every source, without the output directory; the ignored files (inside
+    folders); the failed results of sources that are files no format claims."""
+    items, ignored, rejected, seen = [], [], [], set()
     out = out.resolve()
     for src in sources:
-        found = discover(src, format)
+        found = discover(src, format, source_options)
         for path, source in found.items:
             # a converted dataset is re-read shard by shard, so that no worker holds all of it
             paths = dataset_shards(path) if source.name == "gendrive" and path.is_dir() else [path]
@@ -182,7 +204,11 @@ def _discover_all(sources: Iterable[str | Path], out: Path, format: str | None) 
                 seen.add(str(resolved))
                 items.append((str(resolved), source.name))
         ignored.extend(str(p.resolve()) for p in found.unclaimed if not p.resolve().is_relative_to(out))
-    return items, ignored
+        for error in found.rejected:
+            path = str(Path(error.path).resolve())
+            failure = {"path": path, "format": "unrecognised", "reason": error.reason, "records": 1}
+            rejected.append(ItemResult(path=path, format="unrecognised", failures=[failure]))
+    return items, ignored, rejected
 
 
 def convert(
@@ -192,32 +218,38 @@ def convert(
     format: str | None = None,
     shard_size: int = 256,
     progress: Callable[[int, int], None] | None = None,
+    source_options: dict[str, dict[str, Any]] | None = None,
 ) -> ConvertSummary:
     """Convert raw inputs into a dataset directory of shards; resumable (see the module docstring).
 
     Args:
         sources: files or directories to read.
-        out: the output directory (created; a previous run's output there is resumed).
+        out: the output directory (created; a previous run's output there is resumed; a folder holding anything
+            else is refused with a `ReadError`).
         workers: reader processes; 1 reads inline.
         format: force one format for every input (`gendrive.data.sources` names); None detects per item.
         shard_size: target scenarios per shard.
         progress: called as progress(items done, items to do) at the start and after every item.
+        source_options: per-format reader options, {format: {key: value}} (`Source.with_options`: how logs are
+            cut into scenarios); saved in the manifest, and a resume must give the same.
 
     Returns:
         The counts over the whole dataset (this run and the runs it resumed).
     """
     if shard_size < 1:
         raise ValueError(f"shard_size must be >= 1, got {shard_size}")
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    source_options = source_options or {}
+    items, ignored, rejected = _discover_all(sources, Path(out), format, source_options)  # checks the options
+    out = claim_output_dir(out, KIND, markers=(DONE,))
+    _check_source_options(out, source_options)
     state = _load_state(out)
-    items, ignored = _discover_all(sources, out, format)
     done = state.done_paths
-    todo = [(path, fmt) for path, fmt in items if path not in done]
+    todo = [(path, fmt, source_options.get(fmt)) for path, fmt in items if path not in done]
     if progress:
         progress(0, len(todo))
     rows: list[tuple] = []
-    pending: list[ItemResult] = []
+    pending = [result for result in rejected if result.path not in done]
+    skipped = len(items) - len(todo) + len(rejected) - len(pending)
 
     def flush() -> None:
         name = None
@@ -249,9 +281,9 @@ def convert(
     if pending:
         flush()
 
-    summary = _summarise(out, state, ignored, skipped=len(items) - len(todo))
+    summary = _summarise(out, state, ignored, skipped=skipped)
     _write_json_atomic(out / FAILURES, [f for line in state.lines for f in line["failures"]], lines=True)
-    _write_manifest(out, summary, sources, items, workers, format, shard_size)
+    _write_manifest(out, summary, sources, state, workers, format, shard_size, source_options)
     return summary
 
 
@@ -274,30 +306,38 @@ def _write_manifest(
     out: Path,
     summary: ConvertSummary,
     sources: list,
-    items: list[tuple],
+    state: _State,
     workers: int,
     format: str | None,
     shard_size: int,
+    source_options: dict[str, dict[str, Any]],
 ) -> None:
+    """The manifest of the whole dataset: the inputs and sources of every run that wrote to it, not only this one."""
+    previous = json.loads((out / MANIFEST).read_text()) if (out / MANIFEST).exists() else {}
+
+    def union(before: list[str], now: list[str]) -> list[str]:
+        return list(dict.fromkeys([*before, *now]))
+
     by_format: dict[str, int] = {}
-    for _, fmt in items:
-        by_format[fmt] = by_format.get(fmt, 0) + 1
+    for item in (item for line in state.lines for item in line["items"]):
+        by_format[item["format"]] = by_format.get(item["format"], 0) + 1
     counts = asdict(summary)
-    ignored = counts.pop("ignored")
+    ignored = union(previous.get("inputs", {}).get("ignored", []), counts.pop("ignored"))
     counts.pop("skipped_done")
     manifest = {
-        "kind": "gendrive converted dataset",
+        "kind": KIND,
         "gendrive_version": __version__,
         "format_versions": {"scenario_payload": FORMAT_VERSION, "shard_columns": SCHEMA.names},
         "updated": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "options": {
-            "sources": [str(Path(s).resolve()) for s in sources],
+            "sources": union(previous.get("options", {}).get("sources", []), [str(Path(x).resolve()) for x in sources]),
             "out": str(out.resolve()),
             "workers": workers,
             "format": format,
             "shard_size": shard_size,
+            "source_options": source_options,
         },
-        "inputs": {"items": len(items), "by_format": by_format, "ignored": ignored},
+        "inputs": {"items": sum(by_format.values()), "by_format": by_format, "ignored": ignored},
         "counts": counts,
         "summary": summary.line(),
         "shards": [p.name for p in dataset_shards(out)],
