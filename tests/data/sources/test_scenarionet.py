@@ -3,6 +3,7 @@ parts the real files lack (Waymo-style lane graph, traffic lights, stop signs, o
 
 from __future__ import annotations
 
+import json
 import pickle
 from pathlib import Path
 
@@ -12,6 +13,7 @@ from tests.conftest import shared_data
 
 from gendrive.data import AgentType, DrivableSource, RoadEdgeType, RouteSource, SignalState, read_scenarios
 from gendrive.data.safe_pickle import safe_load
+from gendrive.data.serialize import scenario_to_arrays
 from gendrive.data.sources.assemble import EgoRule
 from gendrive.data.sources.scenarionet import scenario_from_description
 from gendrive.geometry import wrap_angle
@@ -94,6 +96,48 @@ def test_drivable_area_contains_the_ego_and_route_follows_its_future(nuscenes):
         assert s.route.source == RouteSource.MATCHED and len(s.route) >= 1
         first = s.map.lanes.centerlines[int(s.route.lane_indices[0])]
         assert np.linalg.norm(first - s.agents.xy[e, t], axis=1).min() < 5.0
+
+
+def _metadrive_v03(desc: dict) -> dict:
+    """A current-layout description rewritten in MetaDrive v0.3.0.1's (metadrive-simulator @bb6e52d7, cited in the
+    reader): no `metadata` (its keys at the top level, `sdc_id` as `sdc_track_index`, `ts` a list), no `length`,
+    per-track `heading` and `valid` shaped (T, 1), crosswalks typed CROSS_WALK."""
+    meta = dict(desc["metadata"])
+    meta["sdc_track_index"] = meta.pop("sdc_id")
+    meta["ts"] = [float(t) for t in meta["ts"]]
+    tracks = {}
+    for tid, track in desc["tracks"].items():
+        state = dict(track["state"])
+        state["heading"] = np.asarray(state["heading"]).reshape(-1, 1)
+        state["valid"] = np.asarray(state["valid"]).reshape(-1, 1) > 0
+        tracks[tid] = {**track, "state": state}
+    features = {
+        fid: {**f, "type": "CROSS_WALK"} if f.get("type") == "CROSSWALK" else f
+        for fid, f in desc["map_features"].items()
+    }
+    first = {k: v for k, v in desc.items() if k not in ("metadata", "length")}
+    return {**meta, **first, "version": "MetaDrive v0.3.0.1", "tracks": tracks, "map_features": features}
+
+
+def _assert_same_read(got, want) -> None:
+    """Every array and header field of two scenarios equal, but the source file (which names the copy)."""
+    arrays, want_arrays = scenario_to_arrays(got), scenario_to_arrays(want)
+    header, want_header = (json.loads(str(a.pop("scenario/header"))) for a in (arrays, want_arrays))
+    del header["metadata"]["source_file"], want_header["metadata"]["source_file"]
+    assert header == want_header and arrays.keys() == want_arrays.keys()
+    for key, value in want_arrays.items():
+        np.testing.assert_array_equal(arrays[key], value, err_msg=key)
+
+
+def test_metadrive_v03_pickles_read_like_the_current_layout(nuscenes, tmp_path):
+    for i, (_, raw, _) in enumerate(nuscenes):
+        old = _metadrive_v03(raw)
+        assert "metadata" not in old and np.shape(old["tracks"]["ego"]["state"]["heading"]) == (raw["length"], 1)
+        (tmp_path / f"{i}.pkl").write_bytes(pickle.dumps(old))  # the old converter's file names: 0.pkl, 1.pkl, ...
+    read = {s.metadata["source_file"]: s for s in read_scenarios(tmp_path)}
+    assert len(read) == len(nuscenes)
+    for i, (_, _, current) in enumerate(nuscenes):
+        _assert_same_read(read[str(tmp_path / f"{i}.pkl")], current)
 
 
 # ---- synthetic ScenarioDescriptions (built here: the real files have no graph, lights or other rates) ----
@@ -257,3 +301,16 @@ def test_a_pickled_description_reads_through_read_scenarios(tmp_path):
     path.write_bytes(pickle.dumps(_waymo_like()))
     (s,) = read_scenarios(path)
     assert s.scenario_id == "synthetic" and s.metadata["source_file"] == str(path)
+
+
+def test_a_metadrive_v03_crosswalk_and_integer_sdc_id_read_like_the_current_layout(tmp_path):
+    desc = _waymo_like()
+    desc["tracks"] = {7: desc["tracks"]["ego"], 8: desc["tracks"]["car"]}  # Waymo's integer track ids
+    desc["metadata"]["sdc_id"] = 7
+    old = _metadrive_v03(desc)
+    assert old["map_features"]["6"]["type"] == "CROSS_WALK"
+    for name, d in (("sd_current.pkl", desc), ("0.pkl", old)):
+        (tmp_path / name).write_bytes(pickle.dumps(d))
+    current, legacy = (next(iter(read_scenarios(tmp_path / n))) for n in ("sd_current.pkl", "0.pkl"))
+    assert legacy.map.counts()["crosswalks"] == 1 and legacy.ego_id == "7"
+    _assert_same_read(legacy, current)

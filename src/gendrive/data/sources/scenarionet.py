@@ -8,6 +8,13 @@ valid (T,), length/width/height (T,) or (T, 1) or size (T, 3)}}}, `map_features`
 polygon, ...}} and `dynamic_map_states` {id: {lane, stop_point, state: {object_state: [name] * T}}}. Pickles load
 through `gendrive.data.safe_pickle.safe_load` only (MetaDrive's dict subclasses become plain dicts).
 
+MetaDrive's older layout (version "MetaDrive v0.3.0.1", before the ScenarioDescription; the exact sources are cited
+at `_FIRST_LEVEL_KEYS`) has no `metadata` dict: `ts` and `sdc_track_index` (the SDC's track id) sit at the top
+level, `length` may be missing (the step count is then `len(ts)`), `heading` and `valid` are (T, 1) and crosswalks
+are typed CROSS_WALK. Such a pickle is read as if its top-level keys other than the ScenarioDescription's own were
+`metadata`, `sdc_track_index` as `sdc_id`. Its traffic lights (a lane id and a Waymo state number per step) are
+not read: they are counted in `metadata["unmatched_traffic_lights"]`.
+
 Agents: every track; type VEHICLE/PEDESTRIAN/CYCLIST as is, TRAFFIC_CONE/TRAFFIC_BARRIER/TRAFFIC_OBJECT -> STATIC,
 anything else OTHER. The box size is the median over the track's valid steps. Velocities are taken as given (by
 finite differences when a track has none). The ego is `metadata.sdc_id` (`ego_rule` `EgoRule.LOGGED`; without
@@ -113,6 +120,17 @@ _AREA_TYPES = {
 _SOURCE_NAMES = {"waymo": "womd"}  # ScenarioNet dataset name -> gendrive source name, where they differ
 _OUTLINE_ID = re.compile(r"boundary_\d+$")
 _REQUIRED_KEYS = ("tracks", "map_features", "metadata")
+# The ScenarioDescription's first-level keys other than `metadata` (metadrive-simulator
+# metadrive/scenario/scenario_description.py, `ScenarioDescription.FIRST_LEVEL_KEYS`). The layout before it,
+# metadrive-simulator @bb6e52d7 (2023-03-27, EDITION "MetaDrive v0.3.0.1"; metadrive/utils/waymo_utils/script/
+# convert_waymo_to_metadrive.py::parse_data, metadrive/utils/waymo_utils/utils.py::extract_tracks and
+# metadrive/scenario/utils.py::convert_recorded_scenario_exported), had no `metadata`: `ts` (a list) and
+# `sdc_track_index` (`tracks[sdc_track_index].id`, an id despite the name) at the top level, no `length` from the
+# Waymo converter, `heading` and `valid` shaped (T, 1). @d11ea487 (the ScenarioDescription) moved them into
+# `metadata`, `sdc_track_index` as `sdc_id`.
+_FIRST_LEVEL_KEYS = ("id", "version", "length", "tracks", "map_features", "dynamic_map_states")
+_LEGACY_SDC_KEY = "sdc_track_index"
+_CROSSWALK_TYPES = ("CROSSWALK", "CROSS_WALK")  # the second: @bb6e52d7 utils.py::extract_crosswalk
 
 
 def is_scenario_file_name(name: str) -> bool:
@@ -136,7 +154,8 @@ class ScenarioNetPickle(Source):
 
 
 def load_description(path: Path) -> dict:
-    """The `ScenarioDescription` dict of a pickle, loaded by the restricted unpickler.
+    """The `ScenarioDescription` dict of a pickle, loaded by the restricted unpickler; one in MetaDrive's older
+    layout comes back in the current one (`_in_current_layout`).
 
     Raises:
         ReadError: truncated or corrupt pickle, a forbidden global, or not a ScenarioDescription.
@@ -153,10 +172,23 @@ def load_description(path: Path) -> dict:
         raise ReadError(path, f"corrupt pickle ({type(exc).__name__}: {exc})") from exc
     if not isinstance(desc, dict):
         raise ReadError(path, f"not a ScenarioNet ScenarioDescription: the pickle holds a {type(desc).__name__}")
+    desc = _in_current_layout(desc)
     missing = [k for k in _REQUIRED_KEYS if not isinstance(desc.get(k), dict)]
     if missing:
         raise ReadError(path, f"not a ScenarioNet ScenarioDescription: no {', '.join(missing)} dict")
     return desc
+
+
+def _in_current_layout(desc: dict) -> dict:
+    """`desc` itself, or a description in MetaDrive's older layout (no `metadata` dict, `ts` at the top level)
+    rewritten in the current one: its top-level keys other than `_FIRST_LEVEL_KEYS` become `metadata`,
+    `sdc_track_index` as `sdc_id`."""
+    if isinstance(desc.get("metadata"), dict) or "ts" not in desc:
+        return desc
+    meta = {k: v for k, v in desc.items() if k not in _FIRST_LEVEL_KEYS}
+    if _LEGACY_SDC_KEY in meta:
+        meta["sdc_id"] = meta.pop(_LEGACY_SDC_KEY)
+    return {**{k: desc[k] for k in _FIRST_LEVEL_KEYS if k in desc}, "metadata": meta}
 
 
 def scenario_from_description(desc: dict, path: Path) -> Scenario:
@@ -336,7 +368,7 @@ def _road_map(features: dict, dataset: str) -> MapBuilder:
             builder.add_road_line(fid, feature.get("polyline", []), kind)
         elif ftype in _EDGE_TYPES:
             builder.add_road_edge(fid, feature.get("polyline", []), _EDGE_TYPES[ftype])
-        elif ftype == "CROSSWALK":
+        elif ftype in _CROSSWALK_TYPES:
             builder.add_crosswalk(fid, feature.get("polygon", feature.get("polyline", [])))
         elif ftype in _AREA_TYPES:
             builder.add_area(fid, feature.get("polygon", feature.get("polyline", [])), _AREA_TYPES[ftype])
