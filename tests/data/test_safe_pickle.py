@@ -5,7 +5,7 @@ import pickle
 import numpy as np
 import pytest
 
-from gendrive.data.safe_pickle import safe_load
+from gendrive.data.safe_pickle import first_opcode, pickles_a_dict, safe_load
 
 
 def test_plain_containers_and_numpy_arrays_load():
@@ -50,3 +50,16 @@ def test_frombuffer_cannot_make_object_arrays():
 
     with pytest.raises(ValueError, match="OBJECT"):
         safe_load(pickle.dumps(ObjectBuffer(), protocol=5))
+
+
+@pytest.mark.parametrize("protocol", range(1, pickle.HIGHEST_PROTOCOL + 1))
+def test_the_top_level_object_is_told_from_the_first_bytes(protocol):
+    assert pickles_a_dict(pickle.dumps({"a": np.zeros(3)}, protocol=protocol)[:16])
+    assert first_opcode(pickle.dumps([1, 2], protocol=protocol)[:16])[0] == "EMPTY_LIST"
+    assert not pickles_a_dict(pickle.dumps([{"a": 1}], protocol=protocol)[:16])
+    assert not pickles_a_dict(pickle.dumps(collections.OrderedDict(a=1), protocol=protocol)[:64])  # not a dict op
+
+
+def test_bytes_that_are_no_pickle_have_no_first_opcode():
+    assert first_opcode(b"") is None and first_opcode(b"\xff\xfe garbage") is None and first_opcode(b"\x80") is None
+    assert not pickles_a_dict(b'{"json": 1}')

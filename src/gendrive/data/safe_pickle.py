@@ -4,6 +4,9 @@
 reconstruction (protocol 5's `_frombuffer` included), a few builtins and collections, and (mapped to `dict`) the
 `dict` subclasses that MetaDrive / ScenarioNet and NAVSIM write. Anything else raises `pickle.UnpicklingError`
 naming the refused global.
+
+`first_opcode` / `pickles_a_dict` tell what a pickle's top-level object is from its first bytes without loading
+anything (`pickletools.genops` only parses opcodes), so that a reader's `claims` can skip other pickles cheaply.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ import collections
 import importlib
 import io
 import pickle
+import pickletools
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -86,6 +90,29 @@ def _numpy_numeric() -> Any:
         return importlib.import_module("numpy._core.numeric")
     except ImportError:  # numpy < 2
         return importlib.import_module("numpy.core.numeric")
+
+
+def first_opcode(head: bytes) -> tuple[str, Any] | None:
+    """The first opcode of a pickle after PROTO and FRAME (the one that starts its top-level object) and its
+    argument, parsed from the pickle's first bytes; None when `head` does not start like a pickle."""
+    try:
+        for op, arg, _ in pickletools.genops(head):
+            if op.name not in ("PROTO", "FRAME"):
+                return op.name, arg
+    except ValueError:  # an unknown opcode, or `head` ends inside the first ones
+        pass
+    return None
+
+
+def pickles_a_dict(head: bytes) -> bool:
+    """True when a pickle's top-level object is a dict (EMPTY_DICT, protocols 1 and up) or an instance of one of
+    the dict subclasses `RestrictedUnpickler` maps to dict (its class is the first thing pickled: GLOBAL, or the
+    module name for STACK_GLOBAL), judged from the pickle's first bytes `head`."""
+    first = first_opcode(head)
+    if first is None:
+        return False
+    name, arg = first
+    return name == "EMPTY_DICT" or (isinstance(arg, str) and arg.startswith(_DICT_LIKE_PREFIXES))
 
 
 def safe_load(file: BinaryIO | bytes | str | Path) -> Any:

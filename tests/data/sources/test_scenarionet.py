@@ -4,18 +4,30 @@ parts the real files lack (Waymo-style lane graph, traffic lights, stop signs, o
 from __future__ import annotations
 
 import json
+import os
 import pickle
+import sys
+import types
 from pathlib import Path
 
 import numpy as np
 import pytest
 from tests.conftest import shared_data
 
-from gendrive.data import AgentType, DrivableSource, RoadEdgeType, RouteSource, SignalState, read_scenarios
+from gendrive.data import (
+    AgentType,
+    DrivableSource,
+    ReadError,
+    RoadEdgeType,
+    RouteSource,
+    SignalState,
+    read_scenarios,
+)
+from gendrive.data.reader import discover
 from gendrive.data.safe_pickle import safe_load
 from gendrive.data.serialize import scenario_to_arrays
 from gendrive.data.sources.assemble import EgoRule
-from gendrive.data.sources.scenarionet import scenario_from_description
+from gendrive.data.sources.scenarionet import is_scenario_file_name, scenario_from_description
 from gendrive.geometry import wrap_angle
 
 
@@ -314,3 +326,74 @@ def test_a_metadrive_v03_crosswalk_and_integer_sdc_id_read_like_the_current_layo
     current, legacy = (next(iter(read_scenarios(tmp_path / n))) for n in ("sd_current.pkl", "0.pkl"))
     assert legacy.map.counts()["crosswalks"] == 1 and legacy.ego_id == "7"
     _assert_same_read(legacy, current)
+
+
+# ---- which pickles are scenarios: by name, else by content ----
+
+
+def test_a_renamed_scenario_pickle_is_recognised_by_its_content(nuscenes, tmp_path):
+    original, _, current = nuscenes[0]
+    renamed = tmp_path / "scene.pkl"
+    renamed.write_bytes(original.read_bytes())
+    assert not is_scenario_file_name(renamed.name)
+    found = discover(tmp_path)
+    assert [(p.name, s.name) for p, s in found.items] == [("scene.pkl", "scenarionet")]
+    (s,) = read_scenarios(renamed)
+    _assert_same_read(s, current)
+
+
+def test_dataset_index_pickles_are_not_scenarios_nor_failures(nuscenes, tmp_path):
+    names = [f.name for f, _, _ in nuscenes[:2]]
+    for f, _, _ in nuscenes[:2]:
+        (tmp_path / f.name).write_bytes(f.read_bytes())
+    # ScenarioNet's indexes: {file name: summary} and {file name: folder} (scenarionet/common_utils.py,
+    # save_summary_and_mapping)
+    summary = {name: raw["metadata"] for name, (_, raw, _) in zip(names, nuscenes, strict=False)}
+    for name, obj in (("dataset_summary.pkl", summary), ("dataset_mapping.pkl", dict.fromkeys(names, ""))):
+        (tmp_path / name).write_bytes(pickle.dumps(obj))
+    (tmp_path / "summary_copy.pkl").write_bytes(pickle.dumps(summary))  # renamed: told apart by its content
+    failures = []
+    read = list(read_scenarios(tmp_path, on_error=failures.append))
+    assert len(read) == 2 and failures == []
+    assert sorted(p.name for p in discover(tmp_path).unclaimed) == [
+        "dataset_mapping.pkl",
+        "dataset_summary.pkl",
+        "summary_copy.pkl",
+    ]
+
+
+@pytest.mark.parametrize("protocol", [3, 4, 5])
+def test_a_renamed_scenario_description_instance_is_recognised(tmp_path, monkeypatch, protocol):
+    # MetaDrive's `ScenarioDescription` dict subclass, pickled under its module and class name (GLOBAL up to
+    # protocol 3, STACK_GLOBAL after the module name from 4)
+    module = types.ModuleType("metadrive.scenario.scenario_description")
+    module.ScenarioDescription = type("ScenarioDescription", (dict,), {"__module__": module.__name__})
+    for name in ("metadrive", "metadrive.scenario", module.__name__):
+        monkeypatch.setitem(sys.modules, name, module)
+    path = tmp_path / "scene.pkl"
+    path.write_bytes(pickle.dumps(module.ScenarioDescription(_waymo_like()), protocol=protocol))
+    assert b"metadrive.scenario.scenario_description" in path.read_bytes()[:128]
+    (s,) = read_scenarios(path)
+    assert s.scenario_id == "synthetic"
+
+
+class _Exploit:
+    def __init__(self, marker: Path):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (os.system, (f"touch {self.marker}",))
+
+
+def test_content_sniffing_never_runs_a_pickle(tmp_path):
+    marker = tmp_path / "ran"
+    path = tmp_path / "scene.pkl"
+    path.write_bytes(pickle.dumps({"tracks": _Exploit(marker), "map_features": {}, "metadata": {}}))
+    failures = []
+    assert list(read_scenarios(tmp_path, on_error=failures.append)) == [] and failures == []
+    assert discover(tmp_path).unclaimed == [path] and not marker.exists()
+    with pytest.raises(ReadError, match="unrecognised format"):
+        list(read_scenarios(path))
+    with pytest.raises(ReadError, match="unsafe pickle"):
+        list(read_scenarios(path, format="scenarionet"))
+    assert not marker.exists()

@@ -27,7 +27,8 @@ class Source(ABC):
     @abstractmethod
     def claims(self, path: Path) -> bool:
         """True when `path` (a file or a directory) is an input item of this format. Must be cheap: look at the
-        name and, at most, the first bytes."""
+        name and, at most, the first bytes; only a file those admit may be loaded to tell (ScenarioNet pickles of
+        another name)."""
 
     @abstractmethod
     def read(self, path: Path) -> Iterator[Scenario]:

@@ -15,6 +15,11 @@ are typed CROSS_WALK. Such a pickle is read as if its top-level keys other than 
 `metadata`, `sdc_track_index` as `sdc_id`. Its traffic lights (a lane id and a Waymo state number per step) are
 not read: they are counted in `metadata["unmatched_traffic_lights"]`.
 
+Which `.pkl` files are scenarios: those ScenarioNet's own name test passes (`is_scenario_file_name`), and a file of
+any other name whose content is one: a pickle of a dict (by its first opcode, `safe_pickle.pickles_a_dict`) that
+the restricted unpickler loads as a ScenarioDescription of either layout (so a renamed file is read twice).
+ScenarioNet's dataset indexes, `dataset_summary.pkl` and `dataset_mapping.pkl`, are never scenarios (nor loaded).
+
 Agents: every track; type VEHICLE/PEDESTRIAN/CYCLIST as is, TRAFFIC_CONE/TRAFFIC_BARRIER/TRAFFIC_OBJECT -> STATIC,
 anything else OTHER. The box size is the median over the track's valid steps. Velocities are taken as given (by
 finite differences when a track has none). The ego is `metadata.sdc_id` (`ego_rule` `EgoRule.LOGGED`; without
@@ -79,11 +84,11 @@ from gendrive.data.errors import ReadError
 from gendrive.data.polylines import as_xy
 from gendrive.data.resample import finite_difference_velocity, resample_tracks
 from gendrive.data.roadmap import AreaType, LaneType, RoadEdgeType, RoadLineType, TrafficLights
-from gendrive.data.safe_pickle import safe_load
+from gendrive.data.safe_pickle import pickles_a_dict, safe_load
 from gendrive.data.scenario import AgentTracks, AgentType, Scenario
 from gendrive.data.sources.assemble import EgoRule, finish_scenario, longest_moving_vehicle, signal_state
 from gendrive.data.sources.base import Source, register
-from gendrive.data.sources.files import read_bytes
+from gendrive.data.sources.files import head_bytes, read_bytes
 from gendrive.data.sources.map_builder import MapBuilder
 
 DT = 0.1  # [s] gendrive's step
@@ -131,6 +136,9 @@ _REQUIRED_KEYS = ("tracks", "map_features", "metadata")
 _FIRST_LEVEL_KEYS = ("id", "version", "length", "tracks", "map_features", "dynamic_map_states")
 _LEGACY_SDC_KEY = "sdc_track_index"
 _CROSSWALK_TYPES = ("CROSSWALK", "CROSS_WALK")  # the second: @bb6e52d7 utils.py::extract_crosswalk
+# ScenarioNet's dataset index files (`ScenarioDescription.DATASET.SUMMARY_FILE` / `MAPPING_FILE`)
+_INDEX_FILES = ("dataset_summary.pkl", "dataset_mapping.pkl")
+_HEAD_BYTES = 128  # enough for a pickle's first opcodes, a ScenarioDescription class name included
 
 
 def is_scenario_file_name(name: str) -> bool:
@@ -147,10 +155,24 @@ class ScenarioNetPickle(Source):
     description = "ScenarioNet / MetaDrive ScenarioDescription pickles (sd_*.pkl; nuScenes, Waymo, nuPlan, AV2)"
 
     def claims(self, path: Path) -> bool:
-        return path.is_file() and is_scenario_file_name(path.name)
+        if not path.is_file() or not path.name.endswith(".pkl") or path.name in _INDEX_FILES:
+            return False
+        return is_scenario_file_name(path.name) or is_description_pickle(path)
 
     def read(self, path: Path) -> Iterator[Scenario]:
         yield scenario_from_description(load_description(path), path)
+
+
+def is_description_pickle(path: Path) -> bool:
+    """True when the file, whatever its name, is a ScenarioDescription pickle: a dict by its first opcode (other
+    pickles are not loaded), then loaded by the restricted unpickler with the keys of either layout."""
+    if not pickles_a_dict(head_bytes(path, _HEAD_BYTES)):
+        return False
+    try:
+        load_description(path)
+    except ReadError:
+        return False
+    return True
 
 
 def load_description(path: Path) -> dict:

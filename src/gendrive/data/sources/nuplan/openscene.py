@@ -39,7 +39,7 @@ import numpy as np
 from gendrive.data.errors import ReadError
 from gendrive.data.options import replace_fields
 from gendrive.data.roadmap import SignalState
-from gendrive.data.safe_pickle import safe_load
+from gendrive.data.safe_pickle import first_opcode, safe_load
 from gendrive.data.scenario import Scenario
 from gendrive.data.sources.assemble import EgoRule
 from gendrive.data.sources.base import Source
@@ -70,7 +70,6 @@ FRAME_KEYS = (
 )
 ANN_KEYS = ("gt_boxes", "gt_names", "gt_velocity_3d", "track_tokens")
 CAN_BUS_YAW_RATE = 15  # index of angular_rate_z in OpenScene's can_bus vector
-_EMPTY_LIST, _PROTO, _FRAME = 0x5D, 0x80, 0x95  # pickle opcodes EMPTY_LIST, PROTO, FRAME
 
 
 @dataclass(frozen=True)
@@ -104,10 +103,8 @@ def looks_like_list_pickle(path: Path) -> bool:
             head = fh.read(16)
     except OSError:
         return False
-    i = 2 if len(head) >= 2 and head[0] == _PROTO else 0
-    if len(head) > i and head[i] == _FRAME:
-        i += 9
-    return len(head) > i and head[i] == _EMPTY_LIST
+    first = first_opcode(head)
+    return first is not None and first[0] == "EMPTY_LIST"
 
 
 def _frames(path: Path) -> list[dict[str, Any]]:
