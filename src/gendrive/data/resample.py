@@ -1,5 +1,10 @@
 """Resampling agent tracks onto a uniform time grid (gendrive's 10 Hz).
 
+`uniform_grid` gives the grid from a log's first stamp. A log at the grid's rate whose clock jitters (every stamp
+within `SNAP_TOLERANCE` of its own grid step) is snapped: its stamps are taken as their grid steps, so resampling
+copies every logged sample, the last one included, instead of interpolating between them and ending a step short
+when the last stamp comes a little early. Any other log keeps its stamps and the grid ends at the last one.
+
 Positions and velocities are interpolated linearly in time, headings on the unwrapped angle; a step of the new
 grid is valid only when both neighbouring source samples are valid and no more than `max_gap` seconds apart, so
 interpolation never bridges a track's absence. Velocities that the source lacks can be derived by central finite
@@ -11,6 +16,35 @@ from __future__ import annotations
 import numpy as np
 
 from gendrive.geometry.angles import unwrap_angle, wrap_angle
+
+#: [s] how far a stamp may be from its grid step for a log to be snapped: a few milliseconds of clock jitter
+#: (Argoverse 2 sweeps are within 1.05 ms of a 10 Hz grid from the first sweep in both logs here), a tenth of
+#: gendrive's 0.1 s step
+SNAP_TOLERANCE = 0.01
+
+
+def uniform_grid(
+    times: np.ndarray, dt: float, tolerance: float = SNAP_TOLERANCE
+) -> tuple[np.ndarray, np.ndarray, bool]:
+    """The grid `times[0] + k dt` to resample a log onto, and the stamps to resample from.
+
+    Args:
+        times: (T,) source sample times [s], increasing, T >= 1.
+        dt: grid step [s].
+        tolerance: the largest distance [s] of a stamp from its grid step for the log to be snapped.
+
+    Returns:
+        (stamps (T,), grid (T',), snapped). Snapped (every stamp within `tolerance` of a grid step of its own): the
+        stamps are their grid steps and the grid runs to the last one, so `resample_tracks(stamps, ..., grid)`
+        copies every sample (a missing step in between is interpolated like any other). Otherwise: `times` as
+        given and a grid that ends at or before the last stamp.
+    """
+    times = np.asarray(times, dtype=np.float64)
+    steps = np.round((times - times[0]) / dt)
+    on_grid = times[0] + dt * steps
+    if np.all(np.abs(times - on_grid) <= tolerance) and np.all(np.diff(steps) >= 1):
+        return on_grid, times[0] + dt * np.arange(int(steps[-1]) + 1), True
+    return times, np.arange(times[0], times[-1] + 1e-6, dt), False
 
 
 def resample_tracks(

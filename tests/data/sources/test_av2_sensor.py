@@ -52,29 +52,38 @@ def _raw_city_boxes(log: Path):
     return ann, centre, yaw
 
 
+def _sweep_steps(ann: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Every sweep's time [s] from the first one and its step of the 10 Hz grid (the nearest)."""
+    sweeps = (np.unique(ann["timestamp_ns"]) - ann["timestamp_ns"].min()) * 1e-9
+    return sweeps, np.round(sweeps / 0.1).astype(int)
+
+
 def test_tracks_are_the_raw_cuboids_in_the_city_frame(log_dir):
     ann, centre, yaw = _raw_city_boxes(log_dir)
     log = read_log(log_dir)
     t0 = ann["timestamp_ns"].min()
-    grid = np.arange(log.agents.num_steps) * 0.1
+    sweeps, steps = _sweep_steps(ann)
+    # the sweeps stay within a few ms of the grid, so each is its step: none is dropped, the last one included
+    assert log.facts["sweeps_snapped_to_grid"] and np.abs(sweeps - 0.1 * steps).max() < 0.002
+    assert log.agents.num_steps == steps[-1] + 1 and len(set(steps)) == len(sweeps)
     ids = log.agents.ids.tolist()
     assert sorted(ids[:-1]) == sorted(set(ann["track_uuid"].tolist())) and ids[-1] == "AV"
     checked = 0
     for track in sorted(set(ann["track_uuid"].tolist()))[:40]:
         rows = np.flatnonzero(ann["track_uuid"] == track)
         rows = rows[np.argsort(ann["timestamp_ns"][rows])]
-        times = (ann["timestamp_ns"][rows] - t0) * 1e-9
+        at = np.round((ann["timestamp_ns"][rows] - t0) * 1e-9 / 0.1).astype(int)  # the rows' grid steps
         a = ids.index(track)
         ok = log.agents.valid[a]
-        assert ok.any()
-        # interpolating the raw series independently gives the reader's values at the valid grid steps
-        for k, raw in ((0, centre[rows, 0]), (1, centre[rows, 1])):
-            expected = np.interp(grid[ok], times, raw)
-            got = (log.agents.x if k == 0 else log.agents.y)[a, ok]
-            np.testing.assert_allclose(got, expected, atol=1e-6)
-        heading = np.interp(grid[ok], times, np.unwrap(yaw[rows]))
-        np.testing.assert_allclose(np.angle(np.exp(1j * (log.agents.heading[a, ok] - heading))), 0, atol=1e-5)
-        assert not ok[grid > times[-1] + 1e-6].any() and not ok[grid < times[0] - 1e-6].any()
+        # every cuboid of the track is the reader's value at its sweep's step
+        assert ok[at].all()
+        np.testing.assert_allclose(log.agents.x[a, at], centre[rows, 0], atol=1e-6)
+        np.testing.assert_allclose(log.agents.y[a, at], centre[rows, 1], atol=1e-6)
+        np.testing.assert_allclose(np.angle(np.exp(1j * (log.agents.heading[a, at] - yaw[rows]))), 0, atol=1e-5)
+        # between them, a missed sweep is interpolated; never before the first or after the last
+        grid = np.arange(log.agents.num_steps)
+        np.testing.assert_allclose(log.agents.x[a, ok], np.interp(grid[ok], at, centre[rows, 0]), atol=1e-6)
+        assert not ok[grid > at[-1]].any() and not ok[grid < at[0]].any()
         checked += 1
     assert checked == min(40, len(set(ann["track_uuid"].tolist())))
 
@@ -86,11 +95,12 @@ def test_the_ego_is_the_pose_moved_to_the_box_centre(log_dir):
     ego = log.agents.num_agents - 1
     times = (poses["timestamp_ns"] - ann["timestamp_ns"].min()) * 1e-9
     yaw = Rotation.from_quat(np.stack([poses[k] for k in ("qx", "qy", "qz", "qw")], -1)).as_euler("ZYX")[:, 0]
-    grid = np.arange(log.agents.num_steps) * 0.1
+    sweeps, steps = _sweep_steps(ann)
+    swept = np.interp(np.arange(log.agents.num_steps), steps, sweeps)  # when each grid step was swept
     assert log.agents.valid[ego].all()
-    h = np.interp(grid, times, np.unwrap(yaw))
-    x = np.interp(grid, times, poses["tx_m"]) + EGO_REAR_AXLE_TO_CENTER * np.cos(h)
-    y = np.interp(grid, times, poses["ty_m"]) + EGO_REAR_AXLE_TO_CENTER * np.sin(h)
+    h = np.interp(swept, times, np.unwrap(yaw))
+    x = np.interp(swept, times, poses["tx_m"]) + EGO_REAR_AXLE_TO_CENTER * np.cos(h)
+    y = np.interp(swept, times, poses["ty_m"]) + EGO_REAR_AXLE_TO_CENTER * np.sin(h)
     np.testing.assert_allclose(log.agents.x[ego], x, atol=1e-3)
     np.testing.assert_allclose(log.agents.y[ego], y, atol=1e-3)
     # finite-difference velocity points along the heading while driving

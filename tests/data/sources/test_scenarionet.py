@@ -297,6 +297,18 @@ def test_a_2hz_scene_is_resampled_to_10hz():
     assert s.traffic_lights.state[0, 0] == SignalState.GREEN  # source step 0 is held until the next sample
 
 
+def test_a_10hz_scene_whose_stamps_jitter_keeps_every_step():
+    desc = _waymo_like()
+    jitter = np.random.default_rng(0).uniform(-0.004, 0.004, 91)
+    jitter[0], jitter[-1] = 0.0, -0.004  # the last stamp early: a grid ending at it would drop that step
+    desc["metadata"]["ts"] = desc["metadata"]["ts"] + jitter
+    s = scenario_from_description(desc, Path("synthetic.pkl"))
+    assert s.num_steps == 91 and s.current_index == 10 and "resampled_from_dt" not in s.metadata
+    state = desc["tracks"]["ego"]["state"]
+    np.testing.assert_array_equal(s.agents.x[s.ego_index], state["position"][:, 0])
+    assert s.traffic_lights.state[0, 45] == SignalState.YELLOW
+
+
 def test_without_sdc_the_ego_is_the_longest_moving_vehicle():
     desc = _waymo_like()
     del desc["metadata"]["sdc_id"]

@@ -15,9 +15,12 @@ Conversion:
   annotations_with_ego.feather: 4.877 x 2.0 x 1.473 m), or a log's own EGO_VEHICLE cuboid when it has one.
   `annotations_with_ego.feather` is the annotation file plus one EGO_VEHICLE cuboid per sweep, fixed at the
   ego-frame origin: those rows give the ego size and are not read as a separate agent (they would duplicate it).
-- Time: AV2 sweeps are not exactly 10 Hz (99.5-100.2 ms apart), so tracks and ego poses are resampled to a
-  uniform 10 Hz grid from the first sweep (`gendrive.data.resample.resample_tracks`; a track is interpolated across
-  at most one missed sweep, `MAX_GAP`); velocities are central finite differences on that grid.
+- Time: AV2 sweeps are not exactly 10 Hz (99.5-100.2 ms apart) but stay within 1.05 ms of a 10 Hz grid
+  from the first sweep in the logs here, so each sweep is taken as its grid step (`gendrive.data.resample.
+  uniform_grid`: every sweep and its cuboids are kept, the last one included; `facts["sweeps_snapped_to_grid"]`),
+  and the ego poses are interpolated at the sweeps' own times. A log whose sweeps stray further is resampled onto
+  the grid instead. Either way a track is interpolated across at most one missed sweep (`MAX_GAP`,
+  `resample_tracks`); velocities are central finite differences on the grid.
 - Scenarios: the grid is cut into windows of `LogSlicing.history` + `future` seconds (current step at `history`),
   one every `stride` seconds; an agent is kept in a window when it is valid at some step of it. The map is the
   log's (`gendrive.data.sources.av2_map`), the route is matched from the ego's future
@@ -37,7 +40,7 @@ import pyarrow.feather as feather
 
 from gendrive.data.errors import ReadError, ScenarioError
 from gendrive.data.options import replace_fields
-from gendrive.data.resample import finite_difference_velocity, resample_tracks
+from gendrive.data.resample import finite_difference_velocity, resample_tracks, uniform_grid
 from gendrive.data.roadmap import RoadMap, TrafficLights
 from gendrive.data.scenario import AgentTracks, AgentType, Scenario
 from gendrive.data.sources.assemble import EgoRule, finish_scenario
@@ -198,16 +201,16 @@ def read_log(log: Path) -> Log:
     values["heading"][rows, cols] = yaw[ok_row]
     valid[rows, cols] = True
 
-    grid = np.arange(0.0, sweep_times[-1] + 1e-6, DT)
-    tracks, track_valid = resample_tracks(sweep_times, values, valid, grid, max_gap=MAX_GAP)
+    stamps, grid, snapped = uniform_grid(sweep_times, DT)
+    tracks, track_valid = resample_tracks(stamps, values, valid, grid, max_gap=MAX_GAP)
 
-    # the ego: rear-axle poses resampled to the grid, moved forward to the box centre
+    # the ego: rear-axle poses resampled at the time each grid step was swept, moved forward to the box centre
     ego_yaw = np.arctan2(pose_rot[:, 1, 0], pose_rot[:, 0, 0])
     ego, ego_valid = resample_tracks(
         (pose_ns - t0) * 1e-9,
         {"x": pose_t[None, :, 0], "y": pose_t[None, :, 1], "heading": ego_yaw[None]},
         np.ones((1, len(pose_ns)), bool),
-        grid,
+        np.interp(grid, stamps, sweep_times),
         max_gap=MAX_GAP,
     )
     ego["x"] = ego["x"] + EGO_REAR_AXLE_TO_CENTER * np.cos(ego["heading"]) * ego_valid
@@ -240,6 +243,7 @@ def read_log(log: Path) -> Log:
         "first_sweep_ns": int(t0),
         "sweeps": int(num_sweeps),
         "sweeps_without_pose": int(np.sum(~has_pose)),
+        "sweeps_snapped_to_grid": snapped,
         "ego_size_from": EGO_CATEGORY + " cuboids" if is_ego.any() else "EGO_SIZE",
     }
     return Log(log.name, agents, read_av2_map(map_file), city_name(map_file), facts)

@@ -30,8 +30,11 @@ come out swapped; for nuScenes they are swapped back when the ego is wider than 
 
 Current step: `metadata.current_time_index` when given (Waymo, AV2 conversions), otherwise 2 s of history (index
 20 at 10 Hz, Gen-Drive's history length) as nuScenes scenes carry none (`metadata["current_rule"]` says which).
-Time: `metadata.ts`; a scene at another rate than 10 Hz is resampled onto a 10 Hz grid from its first stamp with
-`gendrive.data.resample.resample_tracks` (traffic-light states are held from the latest source sample).
+Time: `metadata.ts`. A scene whose stamps are 10 Hz steps from the first one, within
+`gendrive.data.resample.SNAP_TOLERANCE` (clock jitter), is read step for step; one at another rate, or with missing
+steps, is resampled onto a 10 Hz grid from its first stamp with `gendrive.data.resample.resample_tracks` (its
+stamps snapped to the grid first when they lie within that tolerance; traffic-light states are held from the latest
+source sample).
 
 Map-feature types (MetaDrive `metadrive/type.py`) -> `RoadMap`:
 
@@ -82,7 +85,7 @@ import shapely
 
 from gendrive.data.errors import ReadError
 from gendrive.data.polylines import as_xy
-from gendrive.data.resample import finite_difference_velocity, resample_tracks
+from gendrive.data.resample import finite_difference_velocity, resample_tracks, uniform_grid
 from gendrive.data.roadmap import AreaType, LaneType, RoadEdgeType, RoadLineType, TrafficLights
 from gendrive.data.safe_pickle import pickles_a_dict, safe_load
 from gendrive.data.scenario import AgentTracks, AgentType, Scenario
@@ -442,17 +445,18 @@ def _traffic_lights(states: dict, lane_index: dict[str, int], num_steps: int) ->
 def _to_10hz(
     agents: AgentTracks, lights: TrafficLights, times: np.ndarray, current: int
 ) -> tuple[AgentTracks, TrafficLights, int, bool]:
-    """Resample a scene that is not at 10 Hz onto a 10 Hz grid starting at its first stamp (module docstring)."""
-    steps = np.diff(times)
-    if len(steps) == 0 or np.allclose(steps, DT, atol=1e-3):
+    """The scene on a 10 Hz grid starting at its first stamp: as it is when every stamp is a step of it (within
+    `resample.SNAP_TOLERANCE`), else resampled (module docstring)."""
+    stamps, new_times, snapped = uniform_grid(times, DT)
+    if snapped and len(new_times) == len(times):
         return agents, lights, current, False
-    new_times = np.arange(times[0], times[-1] + 1e-6, DT)
     values = {k: getattr(agents, k) for k in ("x", "y", "heading", "vx", "vy")}
-    out, valid = resample_tracks(times, values, agents.valid, new_times, max_gap=2.5 * float(np.median(steps)))
+    max_gap = 2.5 * float(np.median(np.diff(stamps)))
+    out, valid = resample_tracks(stamps, values, agents.valid, new_times, max_gap=max_gap)
     tracks = replace(agents, **out, valid=valid)
-    held = np.clip(np.searchsorted(times, new_times + 1e-6, side="right") - 1, 0, len(times) - 1)
+    held = np.clip(np.searchsorted(stamps, new_times + 1e-6, side="right") - 1, 0, len(times) - 1)
     lights = TrafficLights(lane_index=lights.lane_index, state=lights.state[:, held], stop_point=lights.stop_point)
-    new_current = int(np.argmin(np.abs(new_times - times[current])))
+    new_current = int(np.argmin(np.abs(new_times - stamps[current])))
     return tracks, lights, new_current, True
 
 
