@@ -2,9 +2,9 @@
 
 One process (one core). Each input item (a file, or an AV2 scenario folder) is read once to warm up, then
 `--repeat` times; its wall time is the fastest of those reads and its CPU time (`time.process_time`) the least
-CPU any of them took, both the least disturbed by other work on a shared machine. Per format: items, scenarios,
-median / mean / max ms per item (wall and CPU) and scenarios per CPU second. Writes
-benchmarks/results/read_sources.json.
+CPU any of them took, both the least disturbed by other work on a shared machine. Per format (WOMD per flavour:
+Scenario protos, tf.Examples): items, scenarios, median / mean / max ms per item (wall and CPU) and scenarios per
+CPU second. Writes benchmarks/results/read_sources.json.
 
 Usage:
     python benchmarks/read_sources.py [--data ../shared/data] [--repeat 3]
@@ -25,24 +25,26 @@ import torch
 from gendrive.data import ReadError, discover
 from gendrive.data.reader import read_item
 
+# label: (reader, folder under --data, glob its items' names must match)
 FORMATS = {
-    "scenarionet": "nuscenes_scenarionet_pkl",
-    "gpudrive": "womd_gpudrive_json",
-    "av2": "av2_motion_forecasting",
-    "womd": "womd_official_tfrecord",
-    "av2_sensor": "av2_sensor_logs",
-    "commonroad": "ngsim_commonroad_xml",
+    "scenarionet": ("scenarionet", "nuscenes_scenarionet_pkl", "*"),
+    "gpudrive": ("gpudrive", "womd_gpudrive_json", "*"),
+    "av2": ("av2", "av2_motion_forecasting", "*"),
+    "womd": ("womd", "womd_official_tfrecord", "*scenario*"),  # the Scenario-proto flavour
+    "womd_tf_example": ("womd", "womd_official_tfrecord", "*example*"),  # WOMD's tf.Example flavour
+    "av2_sensor": ("av2_sensor", "av2_sensor_logs", "*"),
+    "commonroad": ("commonroad", "ngsim_commonroad_xml", "*"),
 }
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def measure(folder: Path, fmt: str, repeat: int) -> dict:
-    items = [(path, source) for path, source in discover(folder).items if source.name == fmt]
+def measure(folder: Path, fmt: str, pattern: str, repeat: int) -> dict:
+    items = [(path, source) for path, source in discover(folder).items if source.name == fmt and path.match(pattern)]
     wall, cpu, scenarios, failed = [], [], 0, {}
     for path, source in items:
         try:
             scenarios += sum(1 for _ in read_item(path, source))  # warm-up
-        except ReadError as error:  # e.g. WOMD's unsupported tf.Example file: reported, not timed
+        except ReadError as error:  # reported, not timed
             failed[path.name] = error.reason
             continue
         times = []
@@ -70,7 +72,9 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args()
     results = {
-        fmt: measure(args.data / sub, fmt, args.repeat) for fmt, sub in FORMATS.items() if (args.data / sub).exists()
+        label: measure(args.data / sub, fmt, pattern, args.repeat)
+        for label, (fmt, sub, pattern) in FORMATS.items()
+        if (args.data / sub).exists()
     }
     out = {
         "benchmark": "read_sources",

@@ -64,15 +64,14 @@ def test_broken_waymo_records_are_counted_per_record(tmp_path):
 
 
 @pytest.mark.slow
-def test_converting_all_shared_data_fails_only_where_explained(tmp_path):
+def test_converting_all_shared_data_reads_every_file(tmp_path):
     root = shared_data()
     summary = convert([root], tmp_path / "out", workers=2)
     assert summary.items_written > 0
     assert summary.items_read == summary.items_written + summary.items_failed
     assert summary.scenarios_read == summary.scenarios_written + summary.scenarios_failed
-    failures = _failures(tmp_path / "out")
-    # the only failure is the tf.Example flavour of WOMD, which gendrive reports as unsupported
-    assert set(failures) == {"motion_data_one_example.tfrecord"}
-    assert "tf.Example flavour" in failures["motion_data_one_example.tfrecord"]["reason"]
-    # everything else is data: only the folder's own README and manifest are left unclaimed
+    # every real file reads, WOMD's tf.Example flavour included
+    assert _failures(tmp_path / "out") == {}
+    assert summary.items_failed == summary.scenarios_failed == 0
+    # and everything is data: only the folder's own README and manifest are left unclaimed
     assert sorted(Path(p).name for p in summary.ignored) == ["MANIFEST.csv", "README.md"]

@@ -116,18 +116,13 @@ def test_tracks_to_predict_and_objects_of_interest_are_kept():
     assert scenario.metadata["objects_of_interest"] == list(raw.objects_of_interest) == [625, 2694]
 
 
-def test_tf_example_flavour_is_reported_as_unsupported():
-    path = shared_data("womd_official_tfrecord") / EXAMPLE_FILE
-    assert get_source("womd").claims(path)
-    with pytest.raises(ReadError, match=r"tf\.Example flavour"):
-        list(read_scenarios(path))
-
-
-def test_the_folder_reads_two_scenarios_and_reports_the_example_file():
+def test_the_folder_reads_all_three_files_both_flavours():
+    path = shared_data("womd_official_tfrecord")
+    assert get_source("womd").claims(path / EXAMPLE_FILE)
     failures = []
-    scenarios = list(read_scenarios(shared_data("womd_official_tfrecord"), on_error=failures.append))
-    assert len(scenarios) == 2
-    assert [Path(f.path).name for f in failures] == [EXAMPLE_FILE]
+    scenarios = list(read_scenarios(path, on_error=failures.append))
+    assert failures == []
+    assert sorted(Path(s.metadata["source_file"]).name for s in scenarios) == sorted((*SCENARIO_FILES, EXAMPLE_FILE))
 
 
 # ------------------------------------------------------------------------------------------------ bad input

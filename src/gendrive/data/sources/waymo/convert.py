@@ -54,9 +54,9 @@ DT = 0.1  # [s] WOMD's step
 MPH_TO_MS = 0.44704
 
 # Track.ObjectType -> AgentType: UNSET, VEHICLE, PEDESTRIAN, CYCLIST, OTHER
-_AGENT_TYPES = np.array([AgentType.OTHER, AgentType.VEHICLE, AgentType.PEDESTRIAN, AgentType.CYCLIST, AgentType.OTHER])
+AGENT_TYPES = np.array([AgentType.OTHER, AgentType.VEHICLE, AgentType.PEDESTRIAN, AgentType.CYCLIST, AgentType.OTHER])
 # LaneCenter.LaneType -> LaneType: UNDEFINED, FREEWAY, SURFACE_STREET, BIKE_LANE
-_LANE_TYPES = {0: LaneType.UNKNOWN, 1: LaneType.VEHICLE, 2: LaneType.VEHICLE, 3: LaneType.BIKE}
+LANE_TYPES = {0: LaneType.UNKNOWN, 1: LaneType.VEHICLE, 2: LaneType.VEHICLE, 3: LaneType.BIKE}
 # TrafficSignalLaneState.State number -> SignalState, by the state names (`assemble.signal_state` folds them)
 _STATE_ENUM = POOL.FindEnumTypeByName("gendrive.womd.TrafficSignalLaneState.State")
 _SIGNAL_STATES = np.zeros(max(v.number for v in _STATE_ENUM.values) + 1, dtype=np.int8)
@@ -83,6 +83,21 @@ def _xy(points) -> np.ndarray:
     return np.array([(p.x, p.y) for p in points], dtype=np.float64).reshape(-1, 2)
 
 
+def box_size_step(valid: np.ndarray, current: int) -> np.ndarray:
+    """The step whose box size each agent keeps (Waymo repeats the size per step): the current step, or the first
+    valid step of an agent absent then.
+
+    Args:
+        valid: (A, T) bool.
+        current: the current step index.
+
+    Returns:
+        (A,) int64 step indices.
+    """
+    now = valid[:, min(max(current, 0), valid.shape[1] - 1)]
+    return np.where(now, current, np.argmax(valid, axis=1))
+
+
 def agent_tracks(proto, data: bytes) -> AgentTracks:
     """The (A, T) tracks of a `Scenario` proto, the states decoded from the record bytes `data` in vectorised passes
     (`wire.decode_scalar_messages`); raises `ScenarioError` when tracks disagree on T or a state is corrupt."""
@@ -98,13 +113,12 @@ def agent_tracks(proto, data: bytes) -> AgentTracks:
         raise ScenarioError(f"corrupt track state: {exc}") from exc
     col = {name: values[number].reshape(num_agents, num_steps) for name, number in _STATE_NUMBERS.items()}
     valid = col["valid"]
-    current = int(proto.current_time_index)
-    size_step = np.where(valid[:, min(max(current, 0), num_steps - 1)], current, np.argmax(valid, axis=1))
+    size_step = box_size_step(valid, int(proto.current_time_index))
     rows = np.arange(num_agents)
     types = np.array([t.object_type for t in proto.tracks], dtype=np.int64)
     return AgentTracks(
         ids=[str(t.id) for t in proto.tracks],
-        types=_AGENT_TYPES[np.clip(types, 0, len(_AGENT_TYPES) - 1)],
+        types=AGENT_TYPES[np.clip(types, 0, len(AGENT_TYPES) - 1)],
         length=col["length"][rows, size_step],
         width=col["width"][rows, size_step],
         height=col["height"][rows, size_step],
@@ -147,7 +161,7 @@ def road_map(proto) -> tuple[RoadMap, dict[str, int], dict[str, int]]:
         ids=list(index_of),
         centerlines=[points for _, _, points in lanes],
         speed_limit=np.where(speed > 0, speed, np.nan),
-        lane_type=[_LANE_TYPES.get(lane.type, LaneType.UNKNOWN) for lane in lane_protos],
+        lane_type=[LANE_TYPES.get(lane.type, LaneType.UNKNOWN) for lane in lane_protos],
         is_intersection=interpolating,
         is_connector=interpolating,
         successors=graph_from_ids([list(lane.exit_lanes) for lane in lane_protos], index_of),
@@ -186,7 +200,33 @@ def traffic_lights(proto, index_of: dict[str, int], num_steps: int) -> tuple[Tra
     ]
     if not entries:
         return TrafficLights.empty(num_steps), 0
-    step, lane_id, state, sx, sy, has_stop = (np.array(col) for col in zip(*entries, strict=True))
+    return lights_from_states(*(np.array(col) for col in zip(*entries, strict=True)), index_of, num_steps)
+
+
+def lights_from_states(
+    step: np.ndarray,
+    lane_id: np.ndarray,
+    state: np.ndarray,
+    sx: np.ndarray,
+    sy: np.ndarray,
+    has_stop: np.ndarray,
+    index_of: dict[str, int],
+    num_steps: int,
+) -> tuple[TrafficLights, int]:
+    """Per-lane signal states from S observations of a lane's signal at a step (both WOMD flavours give these).
+
+    Args:
+        step: (S,) int step index of each observation.
+        lane_id: (S,) Waymo feature id of the controlled lane.
+        state: (S,) int `TrafficSignalLaneState.State` number.
+        sx, sy: (S,) stop point [m]; has_stop: (S,) bool, whether the observation gives one.
+        index_of: lane feature id (as a string) -> lane index.
+        num_steps: T.
+
+    Returns:
+        the lights (the stop point is the first one reported per lane) and how many observations named a lane
+        missing from the map (dropped).
+    """
     known = np.array([str(i) in index_of for i in lane_id.tolist()], dtype=bool)
     missing = int(np.sum(~known))
     step, lane_id, state, sx, sy, has_stop = (a[known] for a in (step, lane_id, state, sx, sy, has_stop))

@@ -1,10 +1,15 @@
-"""The `womd` source: Waymo Open Motion Dataset `Scenario` TFRecord files, read without TensorFlow."""
+"""The `womd` source: Waymo Open Motion Dataset TFRecord files, read without TensorFlow.
+
+WOMD comes in two flavours of the same scenes: `Scenario` protos (`convert`) and `tf.Example`s (`example`). A file
+holds one flavour; its first good record says which, and every record of the file is converted as that flavour.
+"""
 
 from __future__ import annotations
 
 import re
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import NamedTuple
 
 from google.protobuf.message import DecodeError
 
@@ -12,17 +17,18 @@ from gendrive.data.errors import ReadError, ScenarioError
 from gendrive.data.scenario import Scenario
 from gendrive.data.sources.base import Source, register
 from gendrive.data.sources.waymo.convert import scenario_from_record
+from gendrive.data.sources.waymo.example import scenario_from_example
 from gendrive.data.sources.waymo.schema import Example
 from gendrive.data.sources.waymo.tfrecord import HEADER_BYTES, BadRecord, Record, is_tfrecord_header, iter_records
 
 # WOMD shard names: training.tfrecord-00000-of-01000, *.tfrecord
 _NAME = re.compile(r"\.tfrecord(-\d+-of-\d+)?$")
-# keys of the tf.Example flavour (waymo-open-dataset tutorial/tf_example_description)
+# key prefixes of the tf.Example flavour (waymo-open-dataset tutorial/tutorial_motion.ipynb; `example` module)
 _EXAMPLE_KEY_PREFIXES = ("state/", "roadgraph_samples/", "traffic_light_state/", "scenario/")
 
 
 def is_tf_example(data: bytes) -> bool:
-    """True when a record holds a `tf.Example` of WOMD's other flavour rather than a `Scenario`."""
+    """True when a record holds a WOMD `tf.Example` rather than a `Scenario`."""
     try:
         keys = list(Example.FromString(data).features.feature)
     except DecodeError:
@@ -30,9 +36,20 @@ def is_tf_example(data: bytes) -> bool:
     return any(k.startswith(_EXAMPLE_KEY_PREFIXES) for k in keys)
 
 
+class _Flavour(NamedTuple):
+    """One WOMD record flavour: what to call it in messages and its converter (data, path, record index)."""
+
+    label: str
+    convert: Callable[[bytes, Path, int], Scenario]
+
+
+_SCENARIO = _Flavour("Waymo Scenario proto", scenario_from_record)
+_EXAMPLE = _Flavour("WOMD tf.Example", scenario_from_example)
+
+
 class WaymoScenarioRecords(Source):
     name = "womd"
-    description = "Waymo Open Motion Dataset Scenario protos in TFRecord files (no TensorFlow needed)"
+    description = "Waymo Open Motion Dataset TFRecord files, Scenario protos or tf.Examples (no TensorFlow needed)"
 
     def claims(self, path: Path) -> bool:
         if not path.is_file():
@@ -47,12 +64,14 @@ class WaymoScenarioRecords(Source):
         lists them all (framing, checksum, decoding or content), so none is dropped silently."""
         bad: list[BadRecord] = []
         seen = 0
+        flavour: _Flavour | None = None
         for item in iter_records(path):
             seen += 1
             if isinstance(item, BadRecord):
                 bad.append(item)
                 continue
-            scenario = self._convert(path, item, bad, first=seen == 1)
+            flavour = flavour or (_EXAMPLE if is_tf_example(item.data) else _SCENARIO)
+            scenario = self._convert(path, item, bad, flavour)
             if scenario is not None:
                 yield scenario
         if bad:
@@ -62,18 +81,11 @@ class WaymoScenarioRecords(Source):
             raise ReadError(path, "empty file: no TFRecord records")
 
     @staticmethod
-    def _convert(path: Path, record: Record, bad: list[BadRecord], first: bool) -> Scenario | None:
-        if first and is_tf_example(record.data):
-            raise ReadError(
-                path,
-                "this is WOMD's tf.Example flavour (motion_data_*.tfrecord with state/past/x, roadgraph_samples/xyz "
-                "...), which gendrive does not read; use the Scenario-proto flavour of the same dataset "
-                "(waymo_open_dataset_motion_v_1_*/uncompressed/scenario/...)",
-            )
+    def _convert(path: Path, record: Record, bad: list[BadRecord], flavour: _Flavour) -> Scenario | None:
         try:
-            return scenario_from_record(record.data, path, record.index)
+            return flavour.convert(record.data, path, record.index)
         except DecodeError as exc:
-            bad.append(BadRecord(record.index, record.offset, f"not a Waymo Scenario proto ({exc})"))
+            bad.append(BadRecord(record.index, record.offset, f"not a {flavour.label} ({exc})"))
         except ScenarioError as exc:
             bad.append(BadRecord(record.index, record.offset, f"invalid scenario: {exc}"))
         except (ValueError, IndexError, KeyError) as exc:  # as `read_item` does for a whole file
