@@ -17,6 +17,7 @@ from rich.table import Table
 
 from gendrive.data import ReadError, read_scenarios
 from gendrive.data.options import parse_source_options
+from gendrive.data.reader import configure_sources
 from gendrive.data.shards import is_dataset_dir, read_manifest
 
 app = typer.Typer(
@@ -31,6 +32,23 @@ console = Console()
 _SHOW_IGNORED = 10
 
 
+def source_option_flag() -> typer.models.OptionInfo:
+    """The `--source-option` / `-s FORMAT.KEY=VALUE` option of every command that reads raw files."""
+    return typer.Option(
+        [], "--source-option", "-s", help="A reader option FORMAT.KEY=VALUE (repeatable), e.g. av2_sensor.future=15."
+    )
+
+
+def source_options(items: list[str]) -> dict:
+    """The parsed `--source-option`s, each checked against its format's options (a usage error otherwise)."""
+    try:
+        options = parse_source_options(items)
+        configure_sources(options)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--source-option") from exc
+    return options
+
+
 @app.command("info")
 def info(
     path: Path = typer.Argument(
@@ -38,9 +56,7 @@ def info(
     ),
     format: str = typer.Option(None, "--format", "-f", help="Force a format instead of detecting it."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object per scenario instead of a table."),
-    source_option: list[str] = typer.Option(
-        [], "--source-option", "-s", help="A reader option FORMAT.KEY=VALUE (repeatable), e.g. av2_sensor.future=15."
-    ),
+    source_option: list[str] = source_option_flag(),
 ) -> None:
     """Print per-scenario agents, steps, ego and map element counts by type.
 
@@ -54,7 +70,7 @@ def info(
     """
     if _print_sample_cache(path, as_json):
         return
-    options = _source_options(source_option)
+    options = source_options(source_option)
     if is_dataset_dir(path) and not as_json:
         _print_dataset_manifest(path)
     failures: list[ReadError] = []
@@ -147,19 +163,6 @@ def _print_dataset_manifest(path: Path) -> None:
     )
 
 
-def _source_options(items: list[str]) -> dict:
-    """The parsed `--source-option`s, each checked against its format's options."""
-    from gendrive.data.sources import get_source
-
-    try:
-        options = parse_source_options(items)
-        for name, values in options.items():
-            get_source(name, values)
-    except ValueError as exc:
-        raise typer.BadParameter(str(exc), param_hint="--source-option") from exc
-    return options
-
-
 @contextmanager
 def progress_bar(description: str) -> Iterator[Callable[[int, int], None]]:
     """A rich progress bar with ETA, driven by a `progress(done, total)` callback."""
@@ -189,9 +192,7 @@ def convert(
     ),
     format: str = typer.Option(None, "--format", "-f", help="Force one format for every input."),
     shard_size: int = typer.Option(256, "--shard-size", min=1, help="Target scenarios per shard."),
-    source_option: list[str] = typer.Option(
-        [], "--source-option", "-s", help="A reader option FORMAT.KEY=VALUE (repeatable), e.g. av2_sensor.future=15."
-    ),
+    source_option: list[str] = source_option_flag(),
 ) -> None:
     """Convert raw dataset files into a gendrive dataset: shards, manifest.json and failures.jsonl.
 
@@ -221,7 +222,7 @@ def convert(
                 format,
                 shard_size,
                 progress=update,
-                source_options=_source_options(source_option),
+                source_options=source_options(source_option),
             )
     except ValueError as exc:  # bad source options, or the output folder holds something else
         console.print(f"[red]error[/red]: {escape(str(exc))}")
@@ -255,23 +256,33 @@ def cache(
         0.05, "--val-fraction", min=0.0, max=1.0, help="Share of scenario ids in the val split (stable hash)."
     ),
     workers: int = typer.Option(os.cpu_count() or 1, "--workers", "-j", min=1, help="Processes; 1 runs inline."),
+    source_option: list[str] = source_option_flag(),
 ) -> None:
     """Build training samples into memory-mappable arrays (one .npy per stored array per split) + manifest.json.
 
     Scenarios without any valid sample time are listed in CACHE/failures.jsonl; the last line states
-    read = sampled + failed. Read the result with `gendrive.features.dataset.make_dataloader(CACHE)`.
+    read = sampled + failed. Read the result with `gendrive.features.dataset.make_dataloader(CACHE)`. Reader
+    options (-s FORMAT.KEY=VALUE, as for `data convert`) apply to raw files and are saved in the manifest.
 
     Examples:
 
         gendrive data cache data/converted --out data/cache --stride 1.0 --config paper
 
         gendrive data cache data/converted --out data/cache-small --config small --val-fraction 0.1 --workers 2
+
+        gendrive data cache ../shared/data/av2_sensor_logs --out data/cache-av2 -s av2_sensor.future=15
     """
     from gendrive.features.cache import CONFIGS, CacheOptions, build_cache
 
     if config not in CONFIGS:
         raise typer.BadParameter(f"unknown config {config!r}; choose from {', '.join(CONFIGS)}", param_hint="--config")
-    options = CacheOptions(config=CONFIGS[config], config_name=config, stride=stride, val_fraction=val_fraction)
+    options = CacheOptions(
+        config=CONFIGS[config],
+        config_name=config,
+        stride=stride,
+        val_fraction=val_fraction,
+        source_options=source_options(source_option),
+    )
     try:
         with progress_bar("caching") as update:
             summary = build_cache(dataset, out, options, workers=workers, progress=update)

@@ -10,6 +10,7 @@ from typing import Any
 
 from gendrive.data.errors import ReadError, ScenarioError
 from gendrive.data.scenario import Scenario
+from gendrive.data.shards import is_dataset_dir
 from gendrive.data.sources import Source, all_sources, get_source
 
 log = logging.getLogger(__name__)
@@ -22,6 +23,30 @@ def detect_source(path: Path) -> Source | None:
         if source.claims(path):
             return source
     return None
+
+
+def configure_sources(source_options: dict[str, dict[str, Any]] | None) -> dict[str, Source]:
+    """The formats `source_options` ({format: {key: value}}) name, each configured with its options.
+
+    Raises:
+        ValueError: an unknown format, or an option its format does not take (`Source.with_options`).
+    """
+    return {name: get_source(name, options) for name, options in (source_options or {}).items()}
+
+
+def check_source_options(path: str | Path, source_options: dict[str, dict[str, Any]] | None) -> None:
+    """Check reader options before a job reads `path` with them (`configure_sources`); a converted dataset takes
+    none: its scenarios were read when it was converted (with the options its manifest records).
+
+    Raises:
+        ValueError: a bad format or option, or options given for a converted dataset.
+    """
+    configure_sources(source_options)
+    if source_options and is_dataset_dir(Path(path)):
+        raise ValueError(
+            f"{path} is a converted dataset: reader options apply to raw files (give them to `gendrive data "
+            "convert`, or read the raw files instead)"
+        )
 
 
 @dataclass
@@ -45,7 +70,7 @@ def discover(
     value}}, `Source.with_options`) configure the sources of the items; they are checked first (`ValueError`).
     """
     path = Path(path)
-    configured = {name: get_source(name, options) for name, options in (source_options or {}).items()}
+    configured = configure_sources(source_options)
     if not path.exists():
         raise ReadError(path, "no such file or directory")
     found = Discovery()

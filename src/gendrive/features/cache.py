@@ -6,8 +6,9 @@ Layout of a finished cache:
 - `train/<stem>.npy`, `val/<stem>.npy`: the samples of each split stacked along axis 0, one file per stored
   array (`gendrive.features.codec`: `agents.npy`, `map_points.steps.npy`, ...), readable with
   `numpy.load(..., mmap_mode="r")`; `gendrive.features.dataset` decodes them to the spec's arrays.
-- `manifest.json`: the feature config, the options, counts, stored and decoded dtypes, the source dataset and, per
-  split, the scenario id, step and frame of every sample (in array order).
+- `manifest.json`: the feature config, the options (the readers' options of raw inputs included), counts, stored
+  and decoded dtypes, the source dataset and, per split, the scenario id, step and frame of every sample (in array
+  order).
 - `failures.jsonl`: inputs that could not be read and scenarios without a sample, with the reason; every input
   scenario is either sampled or listed (`scenarios: read = sampled + failed`).
 
@@ -29,6 +30,7 @@ import traceback
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -36,7 +38,7 @@ from gendrive import __version__
 from gendrive.data.errors import ReadError
 from gendrive.data.outdir import claim_output_dir
 from gendrive.data.parallel import ordered_map
-from gendrive.data.reader import discover, read_item
+from gendrive.data.reader import check_source_options, discover, read_item
 from gendrive.data.scenario import Scenario
 from gendrive.data.shards import dataset_shards, is_dataset_dir, read_manifest, read_shard, read_shard_index
 from gendrive.data.sources import get_source
@@ -79,6 +81,8 @@ class CacheOptions:
         val_fraction: share of scenario ids in the `val` split.
         unit_size: scenarios per work unit (rows of a shard).
         chunk_samples: samples a unit holds in memory before writing a chunk.
+        source_options: reader options for raw inputs, {format: {key: value}} (`Source.with_options`, e.g. how
+            AV2 sensor logs are cut into scenarios); none for a converted dataset.
     """
 
     config: FeatureConfig = field(default_factory=FeatureConfig)
@@ -87,10 +91,12 @@ class CacheOptions:
     val_fraction: float = 0.05
     unit_size: int = 16
     chunk_samples: int = 1024
+    source_options: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def to_json(self) -> dict:
         d = asdict(self)
         d["config"] = asdict(self.config)
+        d["source_options"] = json.loads(json.dumps(self.source_options))  # as saved: tuples become lists
         return d
 
     @classmethod
@@ -111,15 +117,19 @@ class Unit:
     def key(self) -> str:
         return hashlib.sha1(f"{self.path}:{self.start}:{self.stop}".encode()).hexdigest()[:16]
 
-    def scenarios(self) -> Iterator[Scenario]:
+    def scenarios(self, source_options: dict[str, dict[str, Any]]) -> Iterator[Scenario]:
+        """The unit's scenarios, a raw item read with the options of its format in `source_options`."""
         if self.stop is not None:
             return read_shard(self.path, self.start, self.stop)
-        return read_item(Path(self.path), get_source(self.format))
+        return read_item(Path(self.path), get_source(self.format, source_options.get(self.format)))
 
 
-def cache_units(source: str | Path, unit_size: int) -> tuple[list[Unit], list[str]]:
-    """Work units of a source (a converted dataset: row ranges of its shards; else its raw input items), and the
-    files no format claims inside it; a `ReadError` when the source is a file no format claims."""
+def cache_units(
+    source: str | Path, unit_size: int, source_options: dict[str, dict[str, Any]] | None = None
+) -> tuple[list[Unit], list[str]]:
+    """Work units of a source (a converted dataset: row ranges of its shards; else its raw input items, found
+    with `source_options`), and the files no format claims inside it; a `ReadError` when the source is a file no
+    format claims."""
     source = Path(source)
     if is_dataset_dir(source):
         units = []
@@ -127,7 +137,7 @@ def cache_units(source: str | Path, unit_size: int) -> tuple[list[Unit], list[st
             rows = len(read_shard_index(shard))
             units += [Unit(str(shard.resolve()), "gendrive", a, a + unit_size) for a in range(0, rows, unit_size)]
         return units, []
-    found = discover(source)
+    found = discover(source, source_options=source_options)
     if found.rejected:  # the one input is a file no reader claims
         raise found.rejected[0]
     units = [Unit(str(p.resolve()), s.name) for p, s in found.items]
@@ -184,7 +194,7 @@ def build_unit(unit: Unit, parts: str, options: CacheOptions) -> dict:
     chunks = _Chunks(Path(parts), unit, options)
     record = {"unit": asdict(unit), "scenarios": 0, "sampled": 0, "samples": dict.fromkeys(SPLITS, 0)}
     failures: list[dict] = []
-    scenarios = unit.scenarios()
+    scenarios = unit.scenarios(options.source_options)
     while True:
         try:
             scenario = next(scenarios)
@@ -291,7 +301,7 @@ def build_cache(
     Args:
         source: a converted dataset directory (`gendrive data convert`) or files / folders any reader claims.
         out: the cache directory.
-        options: config, stride, validation share (defaults: paper sizes, 1 s stride, 5 % val).
+        options: config, stride, validation share, reader options (defaults: paper sizes, 1 s stride, 5 % val).
         workers: processes; 1 runs inline.
         progress: called as progress(units done, units to do) at the start and after every unit.
 
@@ -299,10 +309,11 @@ def build_cache(
         The counts.
 
     Raises:
-        ValueError: `out` holds a cache (finished or not) built with other options, or (`ReadError`) anything
-            other than a sample cache.
+        ValueError: bad reader options (checked before anything is written), `out` holds a cache (finished or not)
+            built with other options, or (`ReadError`) anything other than a sample cache.
     """
     options = options or CacheOptions()
+    check_source_options(source, options.source_options)
     source, out = Path(source), claim_output_dir(out, KIND, markers=(PARTS,))
     if (out / MANIFEST).exists() and not (out / PARTS).exists():
         manifest = json.loads((out / MANIFEST).read_text())
@@ -310,7 +321,7 @@ def build_cache(
             raise ValueError(f"{out} holds a finished cache built with other options; use another --out")
         return CacheSummary(**manifest["counts"])
     parts = _prepare(out, source, options)
-    units, ignored = cache_units(source, options.unit_size)
+    units, ignored = cache_units(source, options.unit_size, options.source_options)
     todo = [u for u in units if not (parts / f"{u.key}.done.json").exists()]
     if progress:
         progress(0, len(todo))
