@@ -14,7 +14,13 @@ but no roadblocks, so they are rebuilt:
   the union of its lanes' polygons;
 * drivable area: the map's drivable-area polygons, car parks and driveways (nuPlan's drivable layer holds its car
   parks), together with the lane polygons (in nuPlan lanes lie inside the drivable layer, so adding them only
-  matters for sources whose drivable areas are partial);
+  matters for sources whose drivable areas are partial); on maps whose oriented road edges decide off-road
+  (`gendrive.data.off_road`: Waymo) the road edges' signed distance replaces it in `off_road_distance` and
+  `on_drivable`, the two queries every off-road check goes through; a lane that ends (starts) without a successor
+  (predecessor) at the border of the mapped area (within `BORDER_TOLERANCE` of the lanes' convex hull) is taken to
+  go on beyond it: `MAP_BORDER_EXTENSION` more metres of its end cross-section count as drivable. Recordings
+  outlast their maps: on the NGSIM US-101 scenes the lanelets stop where the recording area does, and at the last
+  step a vehicle's front bumper is past them (1.3-1.9 m beyond the lane end for the logged ego in 3 of 59 scenes);
 * intersections: `AreaType.INTERSECTION` areas and the polygons of intersection lanes and connectors.
 """
 
@@ -28,9 +34,14 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from gendrive.data.drivable import DEFAULT_HALF_WIDTH
+from gendrive.data.off_road import decided_by_road_edges, road_edge_set
 from gendrive.data.polylines import Adjacency
 from gendrive.data.roadmap import AreaType, LaneType, RoadMap
 from gendrive.geometry.regions import PolygonSet
+from gendrive.geometry.road_edges import RoadEdgeSet
+
+BORDER_TOLERANCE = 2.0  # [m] from the lanes' convex hull for a lane end to lie on the border of the mapped area
+MAP_BORDER_EXTENSION = 10.0  # [m] a lane ending at that border is taken to continue straight on
 
 
 class MapError(ValueError):
@@ -53,6 +64,7 @@ class MapIndex:
         roadblocks: polygon set over the roadblocks.
         drivable: polygon set of the drivable area (areas and lanes).
         intersections: polygon set of intersection areas.
+        road_edges: the oriented road edges when they decide off-road (`gendrive.data.off_road`), else None.
     """
 
     lane_ids: np.ndarray
@@ -67,6 +79,7 @@ class MapIndex:
     roadblocks: PolygonSet
     drivable: PolygonSet
     intersections: PolygonSet
+    road_edges: RoadEdgeSet | None = None
 
     @classmethod
     def build(cls, road: RoadMap) -> MapIndex:
@@ -99,9 +112,32 @@ class MapIndex:
             centerline_geometries=np.asarray([shapely.LineString(lanes.centerlines[i]) for i in keep], dtype=object),
             roadblock=roadblock,
             roadblocks=PolygonSet([shapely.union_all([polys[i] for i in g]) for g in groups]),
-            drivable=PolygonSet(list(road.drivable_areas.polygons.to_shapely()) + _drivable_extras(road) + polys),
+            drivable=PolygonSet(
+                list(road.drivable_areas.polygons.to_shapely())
+                + _drivable_extras(road)
+                + polys
+                + _beyond_the_map(lanes, keep, succ, pred)
+            ),
             intersections=PolygonSet(intersection_polys),
+            road_edges=road_edge_set(road) if decided_by_road_edges(road) else None,
         )
+
+    def off_road_distance(self, points: np.ndarray) -> np.ndarray:
+        """(P,) how far [m] points (P, 2) lie off the road: 0 on it, inf when nothing on the map is drivable."""
+        points = np.asarray(points, np.float64).reshape(-1, 2)
+        if self.road_edges is not None:
+            return np.maximum(self.road_edges.signed_distance(points), 0.0)
+        return self.drivable.distance(points)
+
+    def on_drivable(self, points: np.ndarray) -> np.ndarray:
+        """(P,) bool: points (P, 2) on the road (a drivable polygon holds or touches them; on the road side of the
+        nearest road edge, or on it)."""
+        points = np.asarray(points, np.float64).reshape(-1, 2)
+        if self.road_edges is not None:
+            return self.road_edges.signed_distance(points) <= 0.0
+        inside = np.zeros(len(points), dtype=bool)
+        inside[self.drivable.containing(points)[0]] = True
+        return inside
 
     def local(self, lane_indices: np.ndarray) -> np.ndarray:
         """Indices into the E indexed lanes of `RoadMap.lanes` indices (-1 for lanes left out, e.g. bike lanes)."""
@@ -121,6 +157,40 @@ def _lane_polygons(lanes, indices) -> list:
             out.append(poly if poly.is_valid else shapely.make_valid(poly))
         else:
             out.append(shapely.buffer(shapely.LineString(lanes.centerlines[i]), DEFAULT_HALF_WIDTH, cap_style="flat"))
+    return out
+
+
+def _beyond_the_map(lanes, keep, succ: list[np.ndarray], pred: list[np.ndarray]) -> list:
+    """Rectangles continuing the lanes that run off the mapped area (see the module docstring).
+
+    A lane's end cross-section is its two boundaries' last points (first points at its start), or the centerline's
+    end point +- `DEFAULT_HALF_WIDTH` where the source gives no boundaries; it is swept `MAP_BORDER_EXTENSION`
+    metres along the centerline's last (first) segment.
+    """
+    if len(keep) == 0:
+        return []
+    hull = shapely.MultiPoint(lanes.centerlines.points).convex_hull.boundary
+    out = []
+    for e, lane in enumerate(keep):
+        line = np.asarray(lanes.centerlines[lane], np.float64)
+        if len(line) < 2:
+            continue
+        for at_end, neighbours in ((True, succ[e]), (False, pred[e])):
+            if len(neighbours):
+                continue
+            tip, before = (line[-1], line[-2]) if at_end else (line[0], line[1])
+            if hull.distance(shapely.Point(tip)) > BORDER_TOLERANCE:
+                continue
+            ahead = (tip - before) / max(np.linalg.norm(tip - before), 1e-9)
+            left, right = lanes.left_boundaries[lane], lanes.right_boundaries[lane]
+            pick = -1 if at_end else 0
+            if len(left) >= 2 and len(right) >= 2:
+                a, b = np.asarray(left[pick], np.float64), np.asarray(right[pick], np.float64)
+            else:
+                normal = np.array([-ahead[1], ahead[0]]) * DEFAULT_HALF_WIDTH
+                a, b = tip + normal, tip - normal
+            sweep = ahead * MAP_BORDER_EXTENSION
+            out.append(shapely.Polygon([a, b, b + sweep, a + sweep]).buffer(0))
     return out
 
 

@@ -2,17 +2,24 @@
 
 Every element kind is one collection (or one compound path), never one artist per element, and elements whose
 bounding box misses the drawn region are culled before anything reaches matplotlib.
+
+The drivable area drawn is the one the metrics judge by (`gendrive.data.off_road`): the map's drivable polygons,
+or, on maps whose oriented road edges decide off-road (Waymo), the region where the signed distance to the road
+edges is <= 0, contoured on a grid of `ROAD_GRID_CELL` m cells (at most `ROAD_GRID_CELLS` a side) over the view.
 """
 
 from __future__ import annotations
 
+import contourpy
 import numpy as np
 from matplotlib.artist import Artist
 from matplotlib.axes import Axes
 from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.patches import PathPatch
+from matplotlib.path import Path
 from matplotlib.transforms import Transform
 
+from gendrive.data.off_road import decided_by_road_edges, road_edge_set
 from gendrive.data.polylines import Polylines
 from gendrive.data.roadmap import AreaType, RoadLineType, RoadMap
 from gendrive.report.packing import (
@@ -40,6 +47,8 @@ _ROAD_LINE_LOOK = {
 }
 _DOUBLE_SCALE = 2.6  # a double line is this many single widths wide, its middle third painted road-coloured
 _DASH = (4.0, 4.0)  # [pt] on, off of a broken line
+ROAD_GRID_CELL = 0.5  # [m] finest grid the road-edge drivable area is contoured on (linear interpolation between)
+ROAD_GRID_CELLS = 300  # at most this many cells along a side of that grid
 
 
 def _dashes(broken: bool, width: float):
@@ -92,8 +101,11 @@ def _areas(roadmap: RoadMap, style: BevStyle, region, transform: Transform) -> l
             if path is not None:
                 z = Z["area"] if kind == AreaType.SPEED_BUMP else Z["walkway"]
                 out.append(PathPatch(path, facecolor=color, edgecolor="none", zorder=z, transform=transform))
-    drivable = roadmap.drivable_areas.polygons
-    path = polygons_path(drivable, in_region(polygon_bounds(drivable), region))
+    if decided_by_road_edges(roadmap):
+        path = _road_edge_surface(roadmap, region)
+    else:
+        drivable = roadmap.drivable_areas.polygons
+        path = polygons_path(drivable, in_region(polygon_bounds(drivable), region))
     if path is not None:
         out.append(PathPatch(path, facecolor=style.road, edgecolor="none", zorder=Z["drivable"], transform=transform))
     crosswalks = roadmap.crosswalks.polygons
@@ -112,6 +124,25 @@ def _areas(roadmap: RoadMap, style: BevStyle, region, transform: Transform) -> l
             )
         )
     return out
+
+
+def _road_edge_surface(roadmap: RoadMap, region: np.ndarray | None) -> Path | None:
+    """The region on the road side of the road edges (signed distance <= 0) within `region`, as one compound path."""
+    box = roadmap.bounds() if region is None else np.asarray(region, np.float64)
+    if box is None:
+        return None
+    span = float(max(box[2] - box[0], box[3] - box[1]))
+    cell = max(ROAD_GRID_CELL, span / ROAD_GRID_CELLS)
+    xs = np.arange(box[0], box[2] + cell, cell)
+    ys = np.arange(box[1], box[3] + cell, cell)
+    gx, gy = np.meshgrid(xs, ys)
+    distance = road_edge_set(roadmap).signed_distance(np.stack([gx.ravel(), gy.ravel()], axis=-1))
+    field = np.minimum(distance, 1e6).reshape(gx.shape)
+    generator = contourpy.contour_generator(xs, ys, field, fill_type=contourpy.FillType.ChunkCombinedCode)
+    points, codes = generator.filled(-np.inf, 0.0)
+    if not points or points[0] is None:
+        return None
+    return Path(points[0], codes[0])
 
 
 def _lanes(roadmap: RoadMap, style: BevStyle, region, transform: Transform) -> list[Artist]:

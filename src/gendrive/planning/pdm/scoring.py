@@ -6,8 +6,9 @@ area compliance, driving direction compliance) times the weighted mean of progre
 (5) and comfort (2). Where the reference re-implements a nuPlan metric, the metric's own kernels are used here:
 
 * ego areas (`_calculate_ego_area`): in several lanes (more than one lane polygon holds a corner and none holds all
-  four), off the drivable area (a corner in no drivable polygon), in oncoming traffic (the centre in no lane of
-  the route's roadblocks; never when the map holds no route lane);
+  four), off the drivable area (a corner in no lane and no drivable polygon; on Waymo maps, on the off-road side
+  of the nearest road edge: `MapIndex.on_drivable`), in oncoming traffic (the centre in no lane of the route's
+  roadblocks; never when the map holds no route lane);
 * no at-fault collision: nuPlan's classification (`gendrive.geometry.collision`), lateral collisions at fault when
   the ego is in several lanes or off the drivable area; an at-fault collision gives 0 with a vehicle, pedestrian or
   cyclist and 0.5 with anything else (the reference's rule);
@@ -114,9 +115,11 @@ def ego_areas(index: MapIndex, on_route: np.ndarray, corners: np.ndarray, rear: 
     single = np.zeros(num_b * num_n, dtype=bool)
     single[pair_step[count == 4]] = True
     covered = np.zeros(len(points), dtype=bool)
-    covered[point] = True  # lanes are drivable: only the points outside every lane are looked up
+    if index.road_edges is None:
+        covered[point] = True  # lanes lie in the drivable area: only the points outside every lane are looked up
+    # (buffered Waymo centerlines may overhang a road edge: there the edges alone decide)
     outside = np.flatnonzero(~covered)
-    covered[outside[index.drivable.containing(points[outside])[0]]] = True
+    covered[outside[index.on_drivable(points[outside])]] = True
     off = ~covered.reshape(num_b * num_n, 5)[:, :4]
     center_on_route = np.zeros(num_b * num_n, dtype=bool)
     center_on_route[step[~corner & on_route[lane]]] = True
