@@ -1,6 +1,7 @@
 """Reader options (`-s FORMAT.KEY=VALUE`) on `data cache` and `eval` over raw files: checked before any work,
 applied to the reader of their format, and saved in the cache manifest / the run's config.json."""
 
+import csv
 import json
 
 import pytest
@@ -70,4 +71,46 @@ def test_cache_of_a_converted_dataset_takes_no_reader_options(converted, tmp_pat
     out = tmp_path / "cache"
     result = _run("data", "cache", str(converted), "--out", str(out), *OPTIONS)
     assert result.exit_code == 2 and "is a converted dataset: reader options apply to raw files" in result.output
+    assert not out.exists()
+
+
+def test_eval_reads_raw_files_with_the_options_and_saves_them(sensor_log, tmp_path):
+    log, ids = sensor_log
+    out = tmp_path / "eval"
+    result = _run(
+        "eval",
+        "--data",
+        str(log),
+        "--planner",
+        "log_replay",
+        "--tracker",
+        "lqr",
+        "-j",
+        "1",
+        "--out",
+        str(out),
+        *OPTIONS,
+    )
+    assert result.exit_code == 0, result.output
+    config = json.loads((out / "config.json").read_text())
+    assert config["eval"]["source_options"] == ["av2_sensor.future=3", "av2_sensor.stride=2"]
+    with (out / "scenarios.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert sorted(r["scenario_id"] for r in rows) == ids and not any(r["error"] for r in rows)
+
+
+@pytest.mark.parametrize(
+    ("option", "message"), [("av2_sensor.futur=3", "takes no option futur"), ("nope.x=1", "unknown format 'nope'")]
+)
+def test_eval_checks_the_options_before_any_work(sensor_log, tmp_path, option, message):
+    out = tmp_path / "eval"
+    result = _run("eval", "--data", str(sensor_log[0]), "--planner", "log_replay", "--out", str(out), "-s", option)
+    assert result.exit_code == 2 and message in result.output
+    assert not out.exists()
+
+
+def test_eval_of_a_converted_dataset_takes_no_reader_options(converted, tmp_path):
+    out = tmp_path / "eval"
+    result = _run("eval", "--data", str(converted), "--planner", "log_replay", "--out", str(out), *OPTIONS)
+    assert result.exit_code == 1 and "is a converted dataset: reader options apply to raw files" in result.output
     assert not out.exists()

@@ -11,6 +11,7 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
+from gendrive.cli.data import source_option_flag, source_options
 from gendrive.sim.evaluate import EvalConfig, evaluate
 
 console = Console()
@@ -35,6 +36,7 @@ def eval_command(
     ray: str = typer.Option(None, "--ray", help="Ray cluster address (needs pip install 'gendrive[ray]')."),
     limit: int = typer.Option(None, "--limit", help="Evaluate only the first K scenarios."),
     format: str = typer.Option(None, "--format", "-f", help="Force the input format."),
+    source_option: list[str] = source_option_flag(),
     render_worst: int = typer.Option(
         0, "--render-worst", min=0, help="Write BEV GIFs of the K lowest-scoring scenarios into OUT/worst."
     ),
@@ -51,12 +53,15 @@ def eval_command(
 
         gendrive eval --data runs/demo/data/eval --planner gendrive --checkpoint runs/demo/train --samples 16
         --planner-option select=pdm --planner-option threads=1 -j 2 --out runs/eval/gendrive16
+
+        gendrive eval --data ../shared/data/av2_sensor_logs --planner idm -s av2_sensor.future=15 --out runs/eval/av2
     """
     if tracker not in ("ilqr", "lqr"):
         raise typer.BadParameter("choose ilqr or lqr", param_hint="--tracker")
     if ray and workers is not None:
         raise typer.BadParameter("give either --workers or --ray", param_hint="--ray")
     workers = 1 if ray else workers or os.cpu_count() or 1
+    source_options(source_option)  # a usage error before any work
     config = EvalConfig(
         data=str(data),
         planner=planner,
@@ -69,6 +74,7 @@ def eval_command(
         ray_address=ray,
         limit=limit,
         format=format,
+        source_options=tuple(source_option),
     )
     columns = (
         TextColumn("[bold]{task.description}"),

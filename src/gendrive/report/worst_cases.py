@@ -40,7 +40,8 @@ def render_worst(config: EvalConfig, out: str | Path, count: int) -> list[Path]:
     folder = out / "worst"
     folder.mkdir(parents=True, exist_ok=True)
     simulator, wanted, written = Simulator(config.simulation()), set(ids), {}
-    for scenario in read_scenarios(config.data, format=config.format, on_error=lambda error: None):
+    scenarios = read_scenarios(config.data, config.format, lambda error: None, source_options=config.reader_options())
+    for scenario in scenarios:
         if scenario.scenario_id not in wanted:
             continue
         history = simulator.run(scenario, cached_planner(config.planner, config.planner_options()))

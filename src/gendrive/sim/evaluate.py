@@ -25,7 +25,8 @@ from typing import Any
 import numpy as np
 
 from gendrive.data import ReadError, read_scenarios
-from gendrive.data.options import parse_key_values
+from gendrive.data.options import parse_key_values, parse_source_options
+from gendrive.data.reader import check_source_options
 from gendrive.data.scenario import Scenario
 from gendrive.planning import get_planner, planner_factory
 from gendrive.planning.base import Planner
@@ -52,6 +53,8 @@ class EvalConfig:
         ray_address: a Ray cluster to use instead of local processes.
         limit: evaluate only the first `limit` scenarios.
         format: force an input format.
+        source_options: reader options for raw files, `FORMAT.KEY=VALUE` strings (`Source.with_options`, e.g.
+            `av2_sensor.future=15`); none for a converted dataset.
     """
 
     data: str
@@ -65,6 +68,7 @@ class EvalConfig:
     ray_address: str | None = None
     limit: int | None = None
     format: str | None = None
+    source_options: tuple[str, ...] = ()
 
     def simulation(self) -> SimulationConfig:
         if self.replan_hz <= 0:
@@ -74,6 +78,10 @@ class EvalConfig:
     def planner_options(self) -> dict[str, Any]:
         """The keyword options of the planner factory (None values are dropped by `get_planner`)."""
         return {"checkpoint": self.checkpoint, "samples": self.samples, **parse_key_values(self.options)}
+
+    def reader_options(self) -> dict[str, dict[str, Any]]:
+        """`source_options` as `read_scenarios` takes them, {format: {key: value}}."""
+        return parse_source_options(self.source_options)
 
 
 def check_planner_options(name: str, factory: Callable[..., Planner], options: dict[str, Any]) -> None:
@@ -140,7 +148,8 @@ def evaluate_scenario(task: Task) -> dict[str, Any]:
 def _tasks(config: EvalConfig) -> Iterator[Task]:
     simulation, options = config.simulation(), config.planner_options()
     failures: list[ReadError] = []
-    for count, scenario in enumerate(read_scenarios(config.data, format=config.format, on_error=failures.append)):
+    scenarios = read_scenarios(config.data, config.format, failures.append, source_options=config.reader_options())
+    for count, scenario in enumerate(scenarios):
         while failures:
             err = failures.pop(0)
             yield Task(None, config.planner, read_error=err.reason, source_path=err.path)
@@ -165,6 +174,7 @@ def evaluate(
         The summary (as written to `summary.json`).
     """
     out = Path(out)
+    check_source_options(config.data, config.reader_options())
     out.mkdir(parents=True, exist_ok=True)
     factory = planner_factory(config.planner)  # fail fast on a bad name; planners are built in the workers
     check_planner_options(config.planner, factory, config.planner_options())
