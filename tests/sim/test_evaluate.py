@@ -65,7 +65,7 @@ def test_cli_writes_the_result_files(dataset, tmp_path):
     )
     assert result.exit_code == 0, result.output
     assert {p.name for p in out.iterdir()} >= {"summary.json", "scenarios.csv", "config.json"}
-    assert '"scenarios_errored": 1' in result.output
+    assert "2 of 3 scenarios scored, 1 errored" in result.output and "score" in result.output
 
 
 def square(x):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
@@ -11,14 +10,24 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
+from gendrive.cli.bench import build_benchmark
 from gendrive.cli.data import source_option_flag, source_options
+from gendrive.cli.tables import print_table, summary_table
+from gendrive.sim.bench import BENCHMARKS, SumoBenchmark, locate, read_benchmark
+from gendrive.sim.bench.manifest import MANIFEST_FILE
 from gendrive.sim.evaluate import EvalConfig, evaluate
 
 console = Console()
 
 
 def eval_command(
-    data: Path = typer.Option(..., "--data", help="A converted dataset or raw scenario files.", exists=True),
+    data: Path = typer.Option(None, "--data", help="A converted dataset or raw scenario files.", exists=True),
+    bench: str = typer.Option(
+        None,
+        "--bench",
+        help="A benchmark instead of --data: a name (sumo-300, real; built into the default folder on first use, "
+        "see `gendrive bench list`) or a built benchmark's folder.",
+    ),
     planner: str = typer.Option(..., "--planner", help="Planner name (log_replay, constant_velocity, idm, ...)."),
     out: Path = typer.Option(..., "--out", help="Output folder (summary.json, scenarios.csv, config.json)."),
     checkpoint: str = typer.Option(None, "--checkpoint", help="Run folder or checkpoint for learned planners."),
@@ -41,9 +50,15 @@ def eval_command(
         0, "--render-worst", min=0, help="Write BEV GIFs of the K lowest-scoring scenarios into OUT/worst."
     ),
 ) -> None:
-    """Simulate a planner closed loop on every scenario of a dataset and score it like nuPlan (CLS-NR).
+    """Simulate a planner closed loop on every scenario of a dataset or benchmark and score it like nuPlan
+    (CLS-NR). The table gives score, collision and progress with bootstrap 95 % intervals, overall, per scenario
+    type and per source (all in summary.json); `gendrive compare` tells two runs apart.
 
     Examples:
+
+        gendrive eval --bench sumo-300 --planner idm -j 2 --out runs/eval/sumo-300/idm
+
+        gendrive eval --bench real --planner pdm_closed -j 2 --out runs/eval/real/pdm_closed
 
         gendrive eval --data runs/synth --planner log_replay --out runs/eval/log_replay
 
@@ -62,8 +77,11 @@ def eval_command(
         raise typer.BadParameter("give either --workers or --ray", param_hint="--ray")
     workers = 1 if ray else workers or os.cpu_count() or 1
     source_options(source_option)  # a usage error before any work
+    if (data is None) == (bench is None):
+        raise typer.BadParameter("give either --data or --bench", param_hint="--data / --bench")
+    bench_folder = _bench_folder(bench, workers) if bench is not None else None
     config = EvalConfig(
-        data=str(data),
+        data=str(bench_folder or data),
         planner=planner,
         checkpoint=checkpoint,
         samples=samples,
@@ -75,6 +93,7 @@ def eval_command(
         limit=limit,
         format=format,
         source_options=tuple(source_option),
+        bench=bench_folder is not None,
     )
     columns = (
         TextColumn("[bold]{task.description}"),
@@ -84,22 +103,25 @@ def eval_command(
         TextColumn("ETA"),
         TimeRemainingColumn(),
     )
+    expected = limit
+    if bench_folder is not None:
+        listed = read_benchmark(bench_folder).num_scenarios
+        expected = listed if limit is None else min(limit, listed)
     with Progress(*columns, console=console) as bar:
-        task = bar.add_task(f"eval {planner}", total=limit)
+        task = bar.add_task(f"eval {planner}", total=expected)
 
         def update(done: int, total: int | None) -> None:
-            bar.update(task, completed=done, total=total if total is not None else limit)
+            bar.update(task, completed=done, total=total if total is not None else expected)
 
         try:
             summary = evaluate(config, out, progress=update)
         except (ValueError, RuntimeError) as exc:
             console.print(f"[red]error:[/red] {escape(str(exc))}")
             raise typer.Exit(code=1) from exc
-    keys = ("scenarios_given", "scenarios_scored", "scenarios_errored", "score", "collision", "progress")
-    console.print(json.dumps({k: summary[k] for k in keys}, indent=2))
+    print_table(console, summary_table(summary))
     if summary["scenarios_given"] == 0:
         console.print(
-            f"[red]error:[/red] no scenarios in {escape(str(data))}: no reader claims its files (a sample cache "
+            f"[red]error:[/red] no scenarios in {escape(config.data)}: no reader claims its files (a sample cache "
             "holds training samples, not scenarios: give the dataset it was built from)"
         )
     if summary["scenarios_scored"] == 0:
@@ -110,3 +132,20 @@ def eval_command(
         with console.status(f"rendering the {render_worst} lowest-scoring scenarios"):
             gifs = write_worst_gifs(config, out, render_worst)
         console.print(f"wrote {len(gifs)} GIFs to {out / 'worst'}")
+
+
+def _bench_folder(bench: str, workers: int) -> Path:
+    """The folder of `--bench`; a SUMO benchmark named but not built yet is built there first (once)."""
+    folder = locate(bench)
+    if (folder / MANIFEST_FILE).exists():
+        return folder
+    if not isinstance(BENCHMARKS.get(bench), SumoBenchmark):
+        hint = f"gendrive bench build {bench} --data DATA" if bench in BENCHMARKS else "gendrive bench build NAME --out"
+        raise typer.BadParameter(f"no benchmark in {folder}: build it first ({hint})", param_hint="--bench")
+    console.print(f"{bench} is not built yet: building it into {escape(str(folder))} (once)")
+    try:
+        build_benchmark(bench, folder, workers=workers)
+    except (ValueError, RuntimeError) as exc:
+        console.print(f"[red]error:[/red] {escape(str(exc))}")
+        raise typer.Exit(code=1) from exc
+    return folder

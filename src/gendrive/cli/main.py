@@ -7,9 +7,11 @@ import logging
 import typer
 
 from gendrive import __version__
+from gendrive.cli import bench as bench_cli
 from gendrive.cli import data as data_cli
 from gendrive.cli import render as render_cli
 from gendrive.cli import train as train_cli
+from gendrive.cli.compare import compare_command
 from gendrive.cli.demo import demo_command
 from gendrive.cli.eval import eval_command
 
@@ -21,6 +23,8 @@ app = typer.Typer(
     "    gendrive demo --out runs/demo   # the whole pipeline on embedded SUMO data\n\n"
     "    gendrive data info ../shared/data/womd_gpudrive_json\n\n"
     "    gendrive eval --data runs/demo/data/eval --planner pdm_closed -j 2 --out runs/eval/pdm\n\n"
+    "    gendrive eval --bench sumo-300 --planner idm -j 2 --out runs/eval/idm\n\n"
+    "    gendrive compare runs/eval/idm runs/eval/pdm\n\n"
     "Every command has --help with its own examples.",
     no_args_is_help=True,
     add_completion=False,
@@ -30,6 +34,8 @@ app = typer.Typer(
 app.add_typer(data_cli.app, name="data")
 app.add_typer(train_cli.app, name="train")
 app.command("eval")(eval_command)
+app.add_typer(bench_cli.app, name="bench")
+app.command("compare")(compare_command)
 app.command("render")(render_cli.render)
 app.command("demo")(demo_command)
 

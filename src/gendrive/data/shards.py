@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Iterable, Iterator
+from collections.abc import Collection, Iterable, Iterator
 from pathlib import Path
 
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.ipc as ipc
 
 from gendrive.data.errors import ReadError
@@ -74,6 +75,14 @@ def read_shard_index(path: str | Path) -> list[dict]:
     """The small columns of every row, without decoding payloads."""
     table = _open(Path(path)).drop_columns(["payload"])
     return table.to_pylist()
+
+
+def read_shard_rows(path: str | Path, ids: Collection[str]) -> list[tuple]:
+    """The rows whose scenario id is in `ids`, in the file's order, as `shard_row` makes them (payload still
+    encoded): copying scenarios between shards this way keeps their bytes."""
+    table = _open(Path(path))
+    table = table.filter(pc.is_in(table.column("scenario_id"), value_set=pa.array(sorted(ids), pa.string())))
+    return [tuple(row[name] for name in SCHEMA.names) for row in table.to_pylist()]
 
 
 def read_shard(path: str | Path, start: int = 0, stop: int | None = None) -> Iterator[Scenario]:

@@ -10,9 +10,8 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
-from gendrive.data import read_scenarios
 from gendrive.report.animate import render_gif
-from gendrive.sim.evaluate import EvalConfig, cached_planner
+from gendrive.sim.evaluate import EvalConfig, cached_planner, eval_scenarios
 from gendrive.sim.simulator import Simulator
 
 
@@ -40,8 +39,7 @@ def render_worst(config: EvalConfig, out: str | Path, count: int) -> list[Path]:
     folder = out / "worst"
     folder.mkdir(parents=True, exist_ok=True)
     simulator, wanted, written = Simulator(config.simulation()), set(ids), {}
-    scenarios = read_scenarios(config.data, config.format, lambda error: None, source_options=config.reader_options())
-    for scenario in scenarios:
+    for scenario in eval_scenarios(config, on_error=lambda error: None):
         if scenario.scenario_id not in wanted:
             continue
         history = simulator.run(scenario, cached_planner(config.planner, config.planner_options()))

@@ -6,12 +6,15 @@ Writes into the output folder:
 * `scenarios.csv`: one row per scenario (every metric score, the CLS-NR score, timings) and one per failure, with
   its error; nothing is dropped: given = scored + errored;
 * `summary.json`: planner, config, counts, mean score, the paper's Table I columns (collision, progress), the mean
-  of every metric and timings.
+  of every metric, bootstrap 95 % intervals of score, collision and progress (`ci`), the same figures per scenario
+  type (`by_type`) and per source (`by_source`) with their counts (`gendrive.sim.results`), and timings.
+
+The scenarios come from a dataset (`data`) or a built benchmark (`bench`, `gendrive.sim.bench`), which is
+verified against its hashes before any simulation; its name, version and content hash go into both JSON files.
 """
 
 from __future__ import annotations
 
-import csv
 import inspect
 import json
 import logging
@@ -30,9 +33,12 @@ from gendrive.data.reader import check_source_options
 from gendrive.data.scenario import Scenario
 from gendrive.planning import get_planner, planner_factory
 from gendrive.planning.base import Planner
+from gendrive.sim.bench import Benchmark, load_benchmark
 from gendrive.sim.dispatch import make_dispatcher
 from gendrive.sim.metrics import CLS_METRICS, MetricContext, run_metrics, scenario_score, summarize
+from gendrive.sim.results import TAG_SEPARATOR, uncertainty_summary, write_rows
 from gendrive.sim.simulator import SimulationConfig, Simulator
+from gendrive.sim.stats import BootstrapConfig
 
 log = logging.getLogger(__name__)
 
@@ -42,7 +48,8 @@ class EvalConfig:
     """Settings of one evaluation run.
 
     Attributes:
-        data: a converted dataset or raw files (anything `read_scenarios` reads).
+        data: a converted dataset or raw files (anything `read_scenarios` reads), or with `bench` a built
+            benchmark's folder.
         planner: planner name (`gendrive.planning.available_planners()`).
         checkpoint: passed to the planner factory (learned planners).
         samples: passed to the planner factory as `samples` (scenes generated per plan, learned planners).
@@ -55,6 +62,8 @@ class EvalConfig:
         format: force an input format.
         source_options: reader options for raw files, `FORMAT.KEY=VALUE` strings (`Source.with_options`, e.g.
             `av2_sensor.future=15`); none for a converted dataset.
+        bench: `data` is a benchmark (`gendrive.sim.bench`): verified first, its listed scenarios evaluated.
+        bootstrap: how the summary's intervals are computed.
     """
 
     data: str
@@ -69,6 +78,8 @@ class EvalConfig:
     limit: int | None = None
     format: str | None = None
     source_options: tuple[str, ...] = ()
+    bench: bool = False
+    bootstrap: BootstrapConfig = field(default_factory=BootstrapConfig)
 
     def simulation(self) -> SimulationConfig:
         if self.replan_hz <= 0:
@@ -100,7 +111,8 @@ def check_planner_options(name: str, factory: Callable[..., Planner], options: d
 
 @dataclass(frozen=True)
 class Task:
-    """One unit of work sent to a worker: a scenario (or the read error of an input item)."""
+    """One unit of work sent to a worker: a scenario (or the read error of an input item), with the type a
+    benchmark lists it under (empty outside SUMO benchmarks)."""
 
     scenario: Scenario | None
     planner: str
@@ -108,6 +120,7 @@ class Task:
     simulation: SimulationConfig = field(default_factory=SimulationConfig)
     read_error: str | None = None
     source_path: str = ""
+    scenario_type: str = ""
 
 
 _PLANNERS: dict[tuple, Planner] = {}  # one planner per worker process, re-initialised for every scenario
@@ -126,7 +139,13 @@ def evaluate_scenario(task: Task) -> dict[str, Any]:
     if task.scenario is None:
         return {"scenario_id": "", "source": "", "path": task.source_path, "error": task.read_error}
     scenario = task.scenario
-    row: dict[str, Any] = {"scenario_id": scenario.scenario_id, "source": scenario.source, "path": task.source_path}
+    row: dict[str, Any] = {
+        "scenario_id": scenario.scenario_id,
+        "source": scenario.source,
+        "path": task.source_path,
+        "scenario_type": task.scenario_type,
+        "tags": TAG_SEPARATOR.join(scenario.tags),
+    }
     try:
         t0 = time.perf_counter()
         history = Simulator(task.simulation).run(scenario, cached_planner(task.planner, task.planner_options))
@@ -145,17 +164,27 @@ def evaluate_scenario(task: Task) -> dict[str, Any]:
     return row
 
 
-def _tasks(config: EvalConfig) -> Iterator[Task]:
+def eval_scenarios(
+    config: EvalConfig, on_error: Callable[[ReadError], None], bench: Benchmark | None = None
+) -> Iterator[Scenario]:
+    """The scenarios an evaluation runs on: those `bench` (by default the benchmark in `config.data`) lists when
+    `config.bench`, else every scenario read from `config.data`; read failures go to `on_error`."""
+    if config.bench:
+        return (bench or load_benchmark(config.data)).scenarios(on_error)
+    return read_scenarios(config.data, config.format, on_error, source_options=config.reader_options())
+
+
+def _tasks(config: EvalConfig, bench: Benchmark | None) -> Iterator[Task]:
     simulation, options = config.simulation(), config.planner_options()
+    types = bench.scenario_types() if bench is not None else {}
     failures: list[ReadError] = []
-    scenarios = read_scenarios(config.data, config.format, failures.append, source_options=config.reader_options())
-    for count, scenario in enumerate(scenarios):
+    for count, scenario in enumerate(eval_scenarios(config, failures.append, bench)):
         while failures:
             err = failures.pop(0)
             yield Task(None, config.planner, read_error=err.reason, source_path=err.path)
         if config.limit is not None and count >= config.limit:
             break
-        yield Task(scenario, config.planner, options, simulation)
+        yield Task(scenario, config.planner, options, simulation, scenario_type=types.get(scenario.scenario_id, ""))
     for err in failures:
         yield Task(None, config.planner, read_error=err.reason, source_path=err.path)
 
@@ -163,7 +192,8 @@ def _tasks(config: EvalConfig) -> Iterator[Task]:
 def evaluate(
     config: EvalConfig, out: str | Path, progress: Callable[[int, int | None], None] | None = None
 ) -> dict[str, Any]:
-    """Evaluate `config.planner` on every scenario of `config.data` and write the result files into `out`.
+    """Evaluate `config.planner` on every scenario of `config.data` (or of the benchmark there) and write the
+    result files into `out`.
 
     Args:
         config: the run's settings.
@@ -172,20 +202,28 @@ def evaluate(
 
     Returns:
         The summary (as written to `summary.json`).
+
+    Raises:
+        ReadError: `config.bench` and the benchmark does not verify (nothing is simulated or written).
     """
     out = Path(out)
-    check_source_options(config.data, config.reader_options())
-    out.mkdir(parents=True, exist_ok=True)
     factory = planner_factory(config.planner)  # fail fast on a bad name; planners are built in the workers
     check_planner_options(config.planner, factory, config.planner_options())
+    check_source_options(config.data, config.reader_options())
+    if config.bench and (config.format or config.source_options):
+        raise ValueError("a benchmark names the reader of each of its files: give no format or reader options")
+    bench = load_benchmark(config.data) if config.bench else None
+    out.mkdir(parents=True, exist_ok=True)
     run_config = {"eval": asdict(config), "simulation": config.simulation().to_dict()}
+    if bench is not None:
+        run_config["bench"] = bench.provenance()
     (out / "config.json").write_text(json.dumps(run_config, indent=2, default=str))
     dispatcher = make_dispatcher(config.workers, config.ray_address)
     rows: list[dict[str, Any]] = []
     submitted = {"n": 0, "done": False}
 
     def counted() -> Iterator[Task]:
-        for task in _tasks(config):
+        for task in _tasks(config, bench):
             submitted["n"] += 1
             yield task
         submitted["done"] = True
@@ -208,32 +246,12 @@ def evaluate(
         "scenarios_scored": len(scored),
         "scenarios_errored": len(rows) - len(scored),
         **summarize(scored),
+        **uncertainty_summary(scored, config.bootstrap),
         "seconds_total": wall,
         "seconds_per_scenario_mean": float(np.mean([r["simulation_s"] + r["metrics_s"] for r in scored]))
         if scored
         else None,
     }
-    _write_csv(out / "scenarios.csv", rows)
+    write_rows(out / "scenarios.csv", rows)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
-
-
-CSV_COLUMNS = (
-    "scenario_id",
-    "source",
-    "path",
-    "score",
-    *CLS_METRICS,
-    "simulation_s",
-    "metrics_s",
-    "planning_s_mean",
-    "error",
-)
-
-
-def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
-    with path.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=CSV_COLUMNS, extrasaction="ignore")
-        writer.writeheader()
-        for row in rows:
-            writer.writerow({k: row.get(k, "") for k in CSV_COLUMNS})
