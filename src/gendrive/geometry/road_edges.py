@@ -38,7 +38,7 @@ from scipy.spatial import cKDTree
 CYCLIC_TOLERANCE = 1.0  # [m] between a polyline's first and last point for it to be a closed ring
 _DEGENERATE = 1e-9  # [m^2] squared length below which a segment is dropped
 SAMPLE_SPACING = 0.25  # [m] between the samples of a segment in the k-d tree
-CANDIDATES = 8  # nearest samples whose segments are tested exactly
+CANDIDATES = 4  # nearest samples whose segments are tested exactly
 EXACT_WITHIN = 2.0  # [m] from an edge, the nearest segment is always the exact one
 
 

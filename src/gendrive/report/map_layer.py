@@ -102,7 +102,7 @@ def _areas(roadmap: RoadMap, style: BevStyle, region, transform: Transform) -> l
                 z = Z["area"] if kind == AreaType.SPEED_BUMP else Z["walkway"]
                 out.append(PathPatch(path, facecolor=color, edgecolor="none", zorder=z, transform=transform))
     if decided_by_road_edges(roadmap):
-        path = _road_edge_surface(roadmap, region)
+        path = road_edge_surface(roadmap, region)
     else:
         drivable = roadmap.drivable_areas.polygons
         path = polygons_path(drivable, in_region(polygon_bounds(drivable), region))
@@ -126,7 +126,7 @@ def _areas(roadmap: RoadMap, style: BevStyle, region, transform: Transform) -> l
     return out
 
 
-def _road_edge_surface(roadmap: RoadMap, region: np.ndarray | None) -> Path | None:
+def road_edge_surface(roadmap: RoadMap, region: np.ndarray | None) -> Path | None:
     """The region on the road side of the road edges (signed distance <= 0) within `region`, as one compound path."""
     box = roadmap.bounds() if region is None else np.asarray(region, np.float64)
     if box is None:
