@@ -29,10 +29,11 @@ def dataset(tmp_path_factory):
 
 def test_every_scenario_is_scored_or_reported(dataset, tmp_path):
     summary = evaluate(EvalConfig(data=str(dataset), planner="constant_velocity", tracker="lqr"), tmp_path)
-    assert summary["scenarios_given"] == 3 and summary["scenarios_scored"] == 2 and summary["scenarios_errored"] == 1
+    assert summary["scenarios_given"] == 3 and summary["scenarios_scored"] == 2
+    assert summary["scenarios_errored"] + sum(summary["scenarios_skipped"].values()) == 1
     rows = {r["scenario_id"]: r for r in csv.DictReader((tmp_path / "scenarios.csv").open())}
     assert set(rows) == {"free", "rear_end", "no_future"}
-    assert "no future" in rows["no_future"]["error"]
+    assert "no future" in rows["no_future"]["skipped"]
     assert float(rows["free"]["score"]) > 0.9 and float(rows["rear_end"]["no_ego_at_fault_collisions"]) == 0.0
     assert summary["collision"] == 0.5
     assert all(summary[m] is not None for m in CLS_METRICS)
@@ -65,7 +66,8 @@ def test_cli_writes_the_result_files(dataset, tmp_path):
     )
     assert result.exit_code == 0, result.output
     assert {p.name for p in out.iterdir()} >= {"summary.json", "scenarios.csv", "config.json"}
-    assert "2 of 3 scenarios scored, 1 errored" in result.output and "score" in result.output
+    assert "2 of 3 scenarios scored, 0 errored, 1 skipped (no future to simulate)" in " ".join(result.output.split())
+    assert "score" in result.output
 
 
 def square(x):
@@ -119,3 +121,11 @@ def test_planner_options_are_parsed_as_json_or_kept_as_strings_and_checked_again
     assert evaluate(config, tmp_path / "ok")["scenarios_scored"] == 2  # an option the planner takes
     with pytest.raises(ValueError, match="does not take these options"):
         evaluate(EvalConfig(data=str(dataset), planner="constant_velocity", samples=4), tmp_path / "bad")
+
+
+def test_scenes_with_no_future_are_one_class_with_their_count_not_errors(dataset, tmp_path):
+    summary = evaluate(EvalConfig(data=str(dataset), planner="constant_velocity", workers=1), tmp_path)
+    assert summary["scenarios_errored"] == 0 and summary["scenarios_skipped"] == {"no future to simulate": 1}
+    rows = {r["scenario_id"]: r for r in csv.DictReader((tmp_path / "scenarios.csv").open())}
+    assert rows["no_future"]["skipped"] == "no future to simulate" and rows["no_future"]["error"] == ""
+    assert rows["free"]["skipped"] == "" and rows["free"]["score"] != ""

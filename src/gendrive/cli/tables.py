@@ -46,6 +46,7 @@ def summary_table(summary: dict[str, Any]) -> Table:
         f"{summary['planner']}{on}: "
         f"{summary['scenarios_scored']} of {summary['scenarios_given']} scenarios scored, "
         f"{summary['scenarios_errored']} errored"
+        + "".join(f", {n} skipped ({why})" for why, n in summary.get("scenarios_skipped", {}).items())
     )
     table = Table(
         title=title,

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from gendrive.data.errors import ReadError
-from gendrive.sim.results import FIGURES, read_rows, scenario_types
+from gendrive.sim.results import FIGURES, is_scored, read_rows, scenario_types
 from gendrive.sim.stats import BootstrapConfig, PairedComparison, paired_comparison
 
 Key = tuple[str, str]  # (scenario id, source)
@@ -119,7 +119,7 @@ def compare_runs(run_a: str | Path, run_b: str | Path, config: BootstrapConfig =
             f"{run_a} ({len(a)} scenarios) and {run_b} ({len(b)} scenarios) have no scenario in common: "
             "compare runs on the same data or benchmark"
         )
-    paired = [k for k in common if not a[k]["error"] and not b[k]["error"]]
+    paired = [k for k in common if is_scored(a[k]) and is_scored(b[k])]
     if not paired:
         raise ValueError(f"{run_a} and {run_b} share {len(common)} scenarios but none was scored in both")
     summary_a, summary_b = _summary(run_a), _summary(run_b)

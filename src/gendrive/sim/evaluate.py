@@ -4,7 +4,8 @@ Writes into the output folder:
 
 * `config.json`: the evaluation and simulation settings;
 * `scenarios.csv`: one row per scenario (every metric score, the CLS-NR score, timings) and one per failure, with
-  its error; nothing is dropped: given = scored + errored;
+  its error, and one per scene with no future to simulate (history-only test-split files, `skipped`); nothing is
+  dropped: given = scored + errored + skipped;
 * `summary.json`: planner, config, counts, mean score, the paper's Table I columns (collision, progress), the mean
   of every metric, bootstrap 95 % intervals of score, collision and progress (`ci`), the same figures per scenario
   type (`by_type`) and per source (`by_source`) with their counts (`gendrive.sim.results`), and timings.
@@ -36,8 +37,8 @@ from gendrive.planning.base import Planner
 from gendrive.sim.bench import Benchmark, load_benchmark
 from gendrive.sim.dispatch import make_dispatcher
 from gendrive.sim.metrics import CLS_METRICS, MetricContext, run_metrics, scenario_score, summarize
-from gendrive.sim.results import TAG_SEPARATOR, uncertainty_summary, write_rows
-from gendrive.sim.simulator import SimulationConfig, Simulator
+from gendrive.sim.results import TAG_SEPARATOR, is_scored, uncertainty_summary, write_rows
+from gendrive.sim.simulator import NO_FUTURE, SimulationConfig, Simulator, has_future
 from gendrive.sim.stats import BootstrapConfig
 
 log = logging.getLogger(__name__)
@@ -146,6 +147,9 @@ def evaluate_scenario(task: Task) -> dict[str, Any]:
         "scenario_type": task.scenario_type,
         "tags": TAG_SEPARATOR.join(scenario.tags),
     }
+    if not has_future(scenario):  # not a failure: such scenes are reported once, as a class, with their count
+        row.update(error="", skipped=NO_FUTURE)
+        return row
     try:
         t0 = time.perf_counter()
         history = Simulator(task.simulation).run(scenario, cached_planner(task.planner, task.planner_options))
@@ -237,14 +241,19 @@ def evaluate(
         progress(len(rows), len(rows))
     wall = time.perf_counter() - start
     rows.sort(key=lambda r: (r["scenario_id"], r["path"]))
-    scored = [r for r in rows if not r["error"]]
+    skipped: dict[str, int] = {}
+    for r in rows:
+        if r.get("skipped"):
+            skipped[r["skipped"]] = skipped.get(r["skipped"], 0) + 1
+    scored = [r for r in rows if is_scored(r)]
     summary = {
         "planner": config.planner,
         "uses_log_future": bool(getattr(factory, "uses_log_future", False)),
         "config": run_config,
         "scenarios_given": len(rows),
         "scenarios_scored": len(scored),
-        "scenarios_errored": len(rows) - len(scored),
+        "scenarios_errored": sum(1 for r in rows if r["error"]),
+        "scenarios_skipped": skipped,
         **summarize(scored),
         **uncertainty_summary(scored, config.bootstrap),
         "seconds_total": wall,

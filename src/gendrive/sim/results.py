@@ -34,6 +34,7 @@ CSV_COLUMNS = (
     "metrics_s",
     "planning_s_mean",
     "error",
+    "skipped",
 )
 _NUMERIC = ("score", *CLS_METRICS, "simulation_s", "metrics_s", "planning_s_mean")
 
@@ -66,11 +67,17 @@ def read_rows(path: str | Path) -> list[dict[str, Any]]:
     for row in rows:
         row.setdefault("scenario_type", "")
         row.setdefault("tags", "")
-        if not row["error"]:
+        row.setdefault("skipped", "")
+        if is_scored(row):
             for key in _NUMERIC:
                 if row.get(key, "") != "":
                     row[key] = float(row[key])
     return rows
+
+
+def is_scored(row: Mapping[str, Any]) -> bool:
+    """A row with scores: neither failed (`error`) nor left out as a class (`skipped`, e.g. no future to simulate)."""
+    return not row.get("error") and not row.get("skipped")
 
 
 def scenario_types(row: Mapping[str, Any]) -> tuple[str, ...]:

@@ -24,6 +24,13 @@ from gendrive.data.scenario import AgentTracks, Scenario
 from gendrive.planning.base import MIN_PLAN_HORIZON_S, Planner, PlannerInput
 from gendrive.sim.history import SimulationHistory
 
+NO_FUTURE = "no future to simulate"  # why a history-only scene (e.g. a test-split file) cannot be simulated
+
+
+def has_future(scenario: Scenario) -> bool:
+    """True when the scenario has at least one step after its current one (test-split files have none)."""
+    return scenario.num_steps - 1 - scenario.current_index >= 1
+
 
 class SimulationError(RuntimeError):
     """The closed loop could not go on (a planner returned an unusable trajectory, the scene is too short, ...)."""
@@ -104,8 +111,8 @@ class Simulator:
         """Simulate `scenario` from its current step to its end with `planner`."""
         cfg, dt = self.config, scenario.dt
         start, end = scenario.current_index, scenario.num_steps - 1
-        if end - start < 1:
-            raise SimulationError(f"scenario {scenario.scenario_id!r} has no future to simulate")
+        if not has_future(scenario):
+            raise SimulationError(f"scenario {scenario.scenario_id!r} has {NO_FUTURE}")
         every = max(1, round(cfg.replan_interval_s / dt))
         tracker = get_tracker(cfg.tracker)
         ego = initial_ego_state(scenario, cfg.vehicle)
