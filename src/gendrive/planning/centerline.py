@@ -1,16 +1,14 @@
 """The route centreline: the lane sequence the ego follows from where it is, as one evenly resampled `Path`.
 
 Shared by the IDM and PDM-Closed planners, after nuPlan's IDM planner (nuplan-devkit @e9241677,
-`nuplan/planning/simulation/planner/idm_planner.py`: starting edge, breadth-first search over the route's lanes,
-centreline = the lanes' baselines joined) and tuplan_garage's PDM (autonomousvision/tuplan_garage @b51d5d04,
-`abstract_pdm_planner.py::_get_starting_lane`, `_get_discrete_centerline`, `utils/graph_search/dijkstra.py`):
+`nuplan/planning/simulation/planner/idm_planner.py`: centreline = the lanes' baselines joined) and tuplan_garage's
+PDM (autonomousvision/tuplan_garage @b51d5d04, `abstract_pdm_planner.py::_get_discrete_centerline`):
 
-1. the starting lane is the lane best matching the ego's rear axle (distance to the centreline plus twice the
-   heading error, `gendrive.data.route.lane_candidates`), a route lane being preferred unless it matches clearly
-   worse (by `ROUTE_PREFERENCE`);
-2. a shortest-path search (lane lengths as costs) along successors that stay on the route's lanes reaches the lane
-   latest in the route (Dijkstra's "deepest path" when the route's end is not reachable); `Route.lane_indices` may
-   be a driving sequence (matched routes) or every lane of the route's roadblocks (nuPlan missions): both work;
+1. the starting lane is the lane best matching the ego's rear axle, a route lane being preferred
+   (`gendrive.data.route_lanes.starting_lane`);
+2. the lanes from there along successors that stay on the route's lanes up to the lane latest in the route
+   (`gendrive.data.route_lanes.route_lane_sequence`: a driving sequence or every lane of the route's roadblocks
+   both work);
 3. the path goes on along successors, the straightest at each fork (`gendrive.data.route.extend_route`), until it
    reaches `ahead` metres past the ego; with no lane at all it is the straight line along the ego's heading;
 4. the lanes' centrelines are joined, cut `behind` metres before the ego and resampled every `spacing` metres.
@@ -20,76 +18,18 @@ Like both references, the path never changes lanes sideways.
 
 from __future__ import annotations
 
-import heapq
 from dataclasses import dataclass
 
 import numpy as np
 
 from gendrive.control.state import EgoState
 from gendrive.data.roadmap import Lanes
-from gendrive.data.route import MAX_MATCH_DISTANCE, extend_route, lane_candidates
+from gendrive.data.route import extend_route
+from gendrive.data.route_lanes import route_lane_sequence, starting_lane
 from gendrive.data.scenario import Scenario
 from gendrive.geometry.angles import wrap_angle
 from gendrive.geometry.polylines import cumulative_length, project_points
 from gendrive.planning.path import Path
-
-#: how far from a lane's centreline the ego may be and still start on it [m] (a wider search than route matching)
-START_LANE_DISTANCE = 2 * MAX_MATCH_DISTANCE
-#: a route lane is preferred to a better-matching lane off the route when its matching cost (distance [m] plus twice
-#: the heading error [rad]) is at most this much worse
-ROUTE_PREFERENCE = 1.0
-#: maximal number of lanes searched along the route (tuplan_garage's `search_depth`)
-SEARCH_DEPTH = 30
-
-
-def starting_lane(lanes: Lanes, route: np.ndarray, x: float, y: float, heading: float) -> int | None:
-    """The lane the ego starts on: the best-matching route lane near it, else the best lane of the map (None when no
-    lane lies within `START_LANE_DISTANCE` with a heading within 60 degrees)."""
-    candidates, cost = lane_candidates(
-        lanes, np.array([[x, y]]), np.array([heading]), k=8, max_distance=START_LANE_DISTANCE
-    )
-    finite = np.isfinite(cost[0])
-    found, cost = candidates[0][finite], cost[0][finite]
-    if len(found) == 0:
-        return None
-    on_route = found[np.isin(found, route) & (cost <= cost[0] + ROUTE_PREFERENCE)]
-    return int(on_route[0] if len(on_route) else found[0])
-
-
-def route_lane_sequence(lanes: Lanes, route: np.ndarray, start: int) -> list[int]:
-    """Lanes from `start` along successors on the route to the lane latest in the route (Dijkstra by length).
-
-    Args:
-        lanes: the map's lanes.
-        route: (R,) route lane indices in driving order (repeats allowed; the first occurrence counts).
-        start: the starting lane.
-    """
-    rank: dict[int, int] = {}
-    for i, lane in enumerate(route.tolist()):
-        rank.setdefault(lane, i)
-    if start not in rank:
-        return [start]
-    lengths = {}
-    dist, parent, depth = {start: 0.0}, {start: -1}, {start: 1}
-    queue, done = [(0.0, start)], set()
-    while queue:
-        d, lane = heapq.heappop(queue)
-        if lane in done:
-            continue
-        done.add(lane)
-        if depth[lane] >= SEARCH_DEPTH:
-            continue
-        if lane not in lengths:
-            lengths[lane] = float(cumulative_length(lanes.centerlines[lane])[-1])
-        for nxt in lanes.successors[lane].tolist():
-            if nxt in rank and nxt not in done and d + lengths[lane] < dist.get(nxt, np.inf):
-                dist[nxt], parent[nxt], depth[nxt] = d + lengths[lane], lane, depth[lane] + 1
-                heapq.heappush(queue, (dist[nxt], nxt))
-    end = max(done, key=lambda lane: (rank[lane], -dist[lane]))
-    sequence = [end]
-    while parent[sequence[-1]] >= 0:
-        sequence.append(parent[sequence[-1]])
-    return sequence[::-1]
 
 
 def _joined(lanes: Lanes, sequence: list[int]) -> tuple[np.ndarray, np.ndarray]:
