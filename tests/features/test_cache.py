@@ -194,7 +194,20 @@ def test_make_dataloader_reads_every_sample_once_per_epoch(tmp_path, dataset):
 def test_cache_command(tmp_path, dataset):
     out = tmp_path / "cache"
     args = ["data", "cache", str(dataset[0]), "--out", str(out), "--config", "small", "--workers", "1"]
-    result = CliRunner().invoke(app, args)
+    result = CliRunner().invoke(app, [*args, "--route-order", "lanes"])
     assert result.exit_code == 0, result.output
     assert "read 8 = sampled 7 + failed 1" in " ".join(result.output.split())
+    assert CachedSamples(out).config == replace(SMALL, route_order="lanes")
     assert CliRunner().invoke(app, [*args[:-4], "--config", "huge"]).exit_code != 0
+    assert CliRunner().invoke(app, [*args, "--route-order", "nearest"]).exit_code != 0
+
+
+def test_a_cache_saved_without_route_order_reads_with_the_lanes_order(tmp_path, dataset):
+    build_cache(dataset[0], tmp_path / "cache", OPTIONS)
+    assert CachedSamples(tmp_path / "cache").config == SMALL
+    path = tmp_path / "cache" / "manifest.json"
+    manifest = json.loads(path.read_text())
+    del manifest["config"]["route_order"], manifest["options"]["config"]["route_order"]  # written before the field
+    path.write_text(json.dumps(manifest))
+    assert CachedSamples(tmp_path / "cache").config == replace(SMALL, route_order="lanes")
+    assert CacheOptions.from_json(manifest["options"]).config.route_order == "lanes"

@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import pytest
 
 from gendrive.features import SMALL, FeatureConfig
@@ -61,3 +63,10 @@ def test_a_config_saved_before_ego_loss_weight_existed_loads_with_the_papers_los
     del saved["ego_loss_weight"]  # checkpoints written before the field was added
     assert ModelConfig.from_dict(saved).ego_loss_weight == 1.0
     assert apply_overrides(ModelConfig.small(), ["ego_loss_weight=4"]).ego_loss_weight == 4.0
+
+
+def test_a_config_saved_before_route_order_existed_featurises_with_the_lanes_order():
+    saved = ModelConfig.small().to_dict()
+    assert ModelConfig.from_dict(saved).features.route_order == "driven"
+    del saved["features"]["route_order"]  # checkpoints written before the field was added
+    assert ModelConfig.from_dict(saved).features == replace(SMALL, route_order="lanes")

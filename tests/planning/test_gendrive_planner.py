@@ -241,3 +241,13 @@ def test_a_planner_built_in_a_worker_process_uses_one_thread_by_default(checkpoi
     finally:
         torch.set_num_threads(before)
     assert threads == 1
+
+
+def test_a_checkpoint_saved_before_route_order_existed_featurises_with_the_lanes_order(checkpoint, tmp_path):
+    old = tmp_path / "old"
+    GenDrive.from_pretrained(resolve_checkpoint(checkpoint)).save_pretrained(old)
+    config = json.loads((old / "config.json").read_text())
+    del config["model"]["features"]["route_order"]  # written before the field was added
+    (old / "config.json").write_text(json.dumps(config))
+    assert GenDrivePlanner(checkpoint=str(old)).featurizer.config == dataclasses.replace(SMALL, route_order="lanes")
+    assert GenDrivePlanner(checkpoint=str(checkpoint)).featurizer.config == SMALL

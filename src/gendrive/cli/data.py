@@ -257,6 +257,12 @@ def cache(
     ),
     workers: int = typer.Option(os.cpu_count() or 1, "--workers", "-j", min=1, help="Processes; 1 runs inline."),
     source_option: list[str] = source_option_flag(),
+    route_order: str = typer.Option(
+        "driven",
+        "--route-order",
+        help="Route pieces: driven (the lanes the ego drives from where it is) or lanes (every route lane in turn, "
+        "the older ordering).",
+    ),
 ) -> None:
     """Build training samples into memory-mappable arrays (one .npy per stored array per split) + manifest.json.
 
@@ -271,13 +277,22 @@ def cache(
         gendrive data cache data/converted --out data/cache-small --config small --val-fraction 0.1 --workers 2
 
         gendrive data cache ../shared/data/av2_sensor_logs --out data/cache-av2 -s av2_sensor.future=15
+
+        gendrive data cache data/converted --out data/cache-lanes --config small --route-order lanes
     """
+    from dataclasses import replace
+
     from gendrive.features.cache import CONFIGS, CacheOptions, build_cache
+    from gendrive.features.spec import ROUTE_ORDERS
 
     if config not in CONFIGS:
         raise typer.BadParameter(f"unknown config {config!r}; choose from {', '.join(CONFIGS)}", param_hint="--config")
+    if route_order not in ROUTE_ORDERS:
+        raise typer.BadParameter(
+            f"unknown route order {route_order!r}; choose from {', '.join(ROUTE_ORDERS)}", param_hint="--route-order"
+        )
     options = CacheOptions(
-        config=CONFIGS[config],
+        config=replace(CONFIGS[config], route_order=route_order),
         config_name=config,
         stride=stride,
         val_fraction=val_fraction,

@@ -101,7 +101,7 @@ class CacheOptions:
 
     @classmethod
     def from_json(cls, d: dict) -> CacheOptions:
-        return cls(**{**d, "config": FeatureConfig(**d["config"])})
+        return cls(**{**d, "config": FeatureConfig.from_dict(d["config"])})
 
 
 @dataclass(frozen=True)
@@ -212,7 +212,7 @@ def build_unit(unit: Unit, parts: str, options: CacheOptions) -> dict:
             steps = builder.valid_steps(options.stride)
             if len(steps) == 0:
                 raise ValueError(_no_step_reason(scenario, options.config))
-            samples = [builder.build(int(t)) for t in steps]
+            samples = builder.build_steps(steps)
         except Exception as exc:
             reason = str(exc) if isinstance(exc, ValueError) else _unexpected(exc)
             failures.append({"path": unit.path, "scenario_id": scenario.scenario_id, "reason": reason, "records": 1})

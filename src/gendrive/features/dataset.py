@@ -55,7 +55,7 @@ class CachedSamples(Dataset):
         if split not in self.manifest["samples"]:
             raise ValueError(f"{cache}: no split {split!r}; splits: {', '.join(self.manifest['samples'])}")
         self.split = split
-        self.config = FeatureConfig(**self.manifest["config"])
+        self.config = FeatureConfig.from_dict(self.manifest["config"])
         self.codecs = sample_codecs(self.config)
         self._stems = list(stored_arrays(self.config))
         self._length = len(self.manifest["samples"][split]["step"])

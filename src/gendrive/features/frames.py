@@ -15,10 +15,10 @@ from gendrive.geometry.angles import wrap_angle
 from gendrive.geometry.frames import from_local
 
 
-def ego_frame(scenario: Scenario, step: int) -> np.ndarray:
-    """(3,) float64 global x, y [m] and heading [rad] of the ego at `step`."""
+def ego_frame(scenario: Scenario, step: int | np.ndarray) -> np.ndarray:
+    """(3,) float64 global x, y [m] and heading [rad] of the ego at `step`; (S, 3) for (S,) steps."""
     agents, ego = scenario.agents, scenario.ego_index
-    return np.array([agents.x[ego, step], agents.y[ego, step], agents.heading[ego, step]], dtype=np.float64)
+    return np.stack([agents.x[ego, step], agents.y[ego, step], agents.heading[ego, step]], axis=-1).astype(np.float64)
 
 
 def _broadcast(frame: np.ndarray, ndim: int) -> np.ndarray:

@@ -7,7 +7,7 @@ Per sample (paper §III-A, sizes of §III-F):
   at the step, and the N_a first agents' T_f future states every `future_interval` after it, with validity;
 - the M map pieces nearest the ego within `map_radius` (`features.map_pieces`), nearest first, with their kind,
   the traffic-light state of their lane at the step and its speed limit;
-- R route pieces from the ego onwards (`features.route`).
+- R route pieces from the ego onwards, along the lanes it drives (`features.route`).
 
 The intervals must be whole multiples of the scenario's `dt` (10 Hz sources: 0.5 s = 5 steps; OpenScene at 2 Hz:
 1 step). `SampleBuilder` cuts the map once per scenario and then builds any number of sample steps.
@@ -23,7 +23,7 @@ from gendrive.data.scenario import Scenario
 from gendrive.features.agents import agent_future, agent_history, select_agents
 from gendrive.features.frames import ego_frame
 from gendrive.features.map_pieces import MapPieces, map_pieces, nearest_pieces
-from gendrive.features.route import route_ahead, route_pieces
+from gendrive.features.route import RouteSelector
 from gendrive.features.spec import FeatureConfig, MapFeature
 from gendrive.geometry.angles import wrap_angle
 from gendrive.geometry.frames import to_local
@@ -72,7 +72,7 @@ class SampleBuilder:
         self.history_stride = interval_steps(self.config.history_interval, scenario.dt, "history_interval")
         self.future_stride = interval_steps(self.config.future_interval, scenario.dt, "future_interval")
         self.map = map_pieces(scenario.map, self.config.polyline_length, self.config.points_per_polyline)
-        self.route = route_pieces(self.map, scenario.route.lane_indices)
+        self.route = RouteSelector(self.map, scenario.map.lanes, scenario.route.lane_indices, self.config)
 
     def for_scenario(self, scenario: Scenario) -> SampleBuilder:
         """A builder for another cut of the same scene (e.g. a planner's observation at each step: the same map
@@ -100,12 +100,31 @@ class SampleBuilder:
         Raises:
             ValueError: the ego is not tracked at `step`, or `step` is outside the log.
         """
+        return self.build_steps(np.array([step]))[0]
+
+    def build_steps(self, steps: np.ndarray) -> list[dict[str, np.ndarray]]:
+        """The samples at `steps` ((S,) int), each as `build` gives it; the route's starting lanes are searched in
+        one batch (`RouteSelector.select`).
+
+        Raises:
+            ValueError: the ego is not tracked at a step, or a step is outside the log.
+        """
+        s = self.scenario
+        steps = np.asarray(steps, dtype=np.int64).reshape(-1)
+        for step in steps.tolist():
+            if not 0 <= step < s.num_steps:
+                raise ValueError(f"step {step} outside the log of {s.num_steps} steps of scenario {s.scenario_id!r}")
+            if not s.agents.valid[s.ego_index, step]:
+                raise ValueError(f"the ego of scenario {s.scenario_id!r} is not tracked at step {step}")
+        frames = ego_frame(s, steps)
+        routes = self.route.select(frames)
+        return [
+            self._sample(step, frame, route) for step, frame, route in zip(steps.tolist(), frames, routes, strict=True)
+        ]
+
+    def _sample(self, step: int, frame: np.ndarray, route: np.ndarray) -> dict[str, np.ndarray]:
+        """The sample at a valid `step` with ego frame `frame` (3,) and route pieces `route` (`RouteSelector`)."""
         cfg, s = self.config, self.scenario
-        if not 0 <= step < s.num_steps:
-            raise ValueError(f"step {step} outside the log of {s.num_steps} steps of scenario {s.scenario_id!r}")
-        if not s.agents.valid[s.ego_index, step]:
-            raise ValueError(f"the ego of scenario {s.scenario_id!r} is not tracked at step {step}")
-        frame = ego_frame(s, step)
         order = select_agents(s.agents, s.ego_index, step, cfg.num_agents)
         history = step - self.history_stride * np.arange(cfg.history_steps - 1, -1, -1)
         future = step + self.future_stride * np.arange(1, cfg.future_steps + 1)
@@ -116,7 +135,6 @@ class SampleBuilder:
         map_points, map_valid = _polylines(self.map, ids, frame, cfg.num_map_polylines)
         lane = self.map.lane[ids]
         signal = np.where(lane >= 0, s.traffic_lights.lane_states(len(s.map.lanes), step)[np.maximum(lane, 0)], 0)
-        route = route_ahead(self.map, self.route, frame[:2], cfg.num_route_polylines)
         route_points, route_valid = _polylines(self.map, route, frame, cfg.num_route_polylines)
         return {
             "agents": agents,

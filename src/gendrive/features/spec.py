@@ -26,8 +26,9 @@ Batching stacks every key along a new leading axis B.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from enum import IntEnum
+from typing import Any
 
 
 class AgentFeature(IntEnum):
@@ -71,6 +72,13 @@ class MapElement(IntEnum):
     STOP_LINE = 6
 
 
+#: how the R route pieces of a sample are chosen (`FeatureConfig.route_order`)
+ROUTE_ORDERS = ("driven", "lanes")
+#: the value of each field added after configs were first saved, for a saved config that lacks it (it was built
+#: before the field existed, so with this behaviour)
+UNSAVED_FIELDS: dict[str, Any] = {"route_order": "lanes"}
+
+
 @dataclass(frozen=True)
 class FeatureConfig:
     """Sample sizes. Defaults are the paper's (§III-F "Model Parameters").
@@ -87,6 +95,11 @@ class FeatureConfig:
         num_predicted: N_a, agents whose futures are generated (the N_a nearest, ego first).
         future_steps: T_f, future samples (5 s at 0.5 s).
         future_interval: spacing of future samples [s].
+        route_order: how the R route pieces are chosen (`gendrive.features.route`): `driven` (the default), the
+            pieces of the lane sequence the ego drives from where it is (its starting lane, the route's lanes
+            along successors, then the straightest successors); `lanes` (the behaviour before this option; a saved
+            config without it means this), every route lane's pieces lane by lane in route order, from the piece
+            nearest the ego on.
     """
 
     num_agents: int = 100
@@ -100,6 +113,25 @@ class FeatureConfig:
     num_predicted: int = 50
     future_steps: int = 10
     future_interval: float = 0.5
+    route_order: str = "driven"
+
+    def __post_init__(self) -> None:
+        if self.route_order not in ROUTE_ORDERS:
+            raise ValueError(f"route_order must be one of {', '.join(ROUTE_ORDERS)}, got {self.route_order!r}")
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> FeatureConfig:
+        """The config saved as `data` (`dataclasses.asdict`); a field it lacks takes its `UNSAVED_FIELDS` value,
+        so an old cache or checkpoint is featurised as it was built.
+
+        Raises:
+            ValueError: `data` has a key that is no field.
+        """
+        names = {f.name for f in fields(cls)}
+        unknown = set(data) - names
+        if unknown:
+            raise ValueError(f"{cls.__name__} has no field(s) {sorted(unknown)}")
+        return cls(**{**UNSAVED_FIELDS, **data})
 
     @property
     def agent_dim(self) -> int:

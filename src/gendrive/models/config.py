@@ -152,7 +152,9 @@ def config_from_dict(cls: type[T], data: dict[str, Any]) -> T:
     kwargs = {}
     for name, value in data.items():
         kind = hints[name]
-        if dataclasses.is_dataclass(kind):
+        if kind is FeatureConfig:  # it knows what a field missing from an old saved config means
+            kwargs[name] = FeatureConfig.from_dict(value)
+        elif dataclasses.is_dataclass(kind):
             kwargs[name] = config_from_dict(kind, value)
         elif typing.get_origin(kind) is tuple:
             kwargs[name] = tuple(value)
