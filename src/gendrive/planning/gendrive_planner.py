@@ -13,8 +13,9 @@ At every replanning step (`GenDrivePlanner.plan`):
 6. convert it to the simulator's `Trajectory`: global frame, rear axle, every 0.1 s for T_f x 0.5 s = 5 s,
    starting at the ego now (`gendrive.planning.ego_plans`).
 
-The model comes from a run directory (its newest checkpoint) or a checkpoint (`model.safetensors` + the saved
-`config.json`). It runs under `torch.inference_mode` on CUDA when available (bf16 autocast there), else on CPU.
+The model comes from a published checkpoint (`pretrained:NAME`), a run directory (its newest checkpoint) or a
+checkpoint (`model.safetensors` + the saved `config.json`). It runs under `torch.inference_mode` on CUDA when
+available (bf16 autocast there), else on CPU.
 The noise of each plan is drawn from a CPU generator seeded by (seed, scenario id, step), so a plan does not
 depend on the device, on which scenarios were planned before, or on the process that plans it. With
 `noise="scenario"` the step is left out of the seed: every replanning step of a scenario draws the same a_K and
@@ -40,6 +41,7 @@ from gendrive.features.frames import heading_to_global, to_global
 from gendrive.features.spec import FutureFeature
 from gendrive.models.dynamics import state_from_history
 from gendrive.models.generator import WEIGHTS_FILE, GenDrive, Generation
+from gendrive.models.hub import is_pretrained, pretrained_path
 from gendrive.planning.base import MIN_PLAN_HORIZON_S, Planner, PlannerInput
 from gendrive.planning.ego_plans import check_plan_start, ego_plans_to_trajectories
 from gendrive.planning.observation_features import ObservationFeaturizer, ObservationSample
@@ -105,12 +107,14 @@ class GenDrivePlan:
 
 
 def resolve_checkpoint(path: str | Path) -> Path:
-    """The checkpoint directory of `path`: itself when it holds `model.safetensors`, else the newest checkpoint
-    of the run directory `path`.
+    """The checkpoint directory of `path`: a published checkpoint for `pretrained:NAME` (`gendrive.models.hub`),
+    itself when it holds `model.safetensors`, else the newest checkpoint of the run directory `path`.
 
     Raises:
-        ReadError: neither.
+        ReadError: none of these.
     """
+    if is_pretrained(path):
+        return pretrained_path(str(path))
     path = Path(path)
     if (path / WEIGHTS_FILE).is_file():
         return path

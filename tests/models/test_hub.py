@@ -1,0 +1,48 @@
+"""Published checkpoints: exported in fp16, loaded by name as `pretrained:NAME` wherever a checkpoint is taken."""
+
+import dataclasses
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from gendrive.data import ReadError
+from gendrive.models import hub
+from gendrive.models.config import ModelConfig
+from gendrive.models.generator import GenDrive
+from gendrive.planning.gendrive_planner import resolve_checkpoint
+
+TINY = dataclasses.replace(ModelConfig.small(), d_model=32, num_heads=2, encoder_layers=1, decoder_layers=1, knn=12)
+
+
+@pytest.fixture
+def published(tmp_path, monkeypatch):
+    """A tiny random model exported as `pretrained:tiny` into a temporary weights folder."""
+    monkeypatch.setattr(hub, "WEIGHTS_DIR", tmp_path / "weights")
+    torch.manual_seed(0)
+    model = GenDrive(TINY)
+    run = tmp_path / "run"
+    (run / "metrics.jsonl").parent.mkdir(parents=True)
+    (run / "metrics.jsonl").write_text('{"step": 1, "train/loss": 2.0}\n')
+    checkpoint = run / "checkpoints" / "step-00000001"
+    model.save_pretrained(checkpoint, extra_config={"train": {"max_steps": 1}})
+    folder = hub.export_pretrained(checkpoint, "tiny", {"commands": ["gendrive train base ..."]})
+    return model, folder
+
+
+def test_exported_weights_are_fp16_and_load_back_as_rounded(published):
+    model, folder = published
+    stored = load_file(folder / hub.WEIGHTS_FILE)
+    assert all(v.dtype == torch.float16 for v in stored.values() if v.is_floating_point())
+    loaded = GenDrive.from_pretrained(resolve_checkpoint("pretrained:tiny"))
+    for key, value in model.state_dict().items():
+        reloaded = loaded.state_dict()[key]
+        assert reloaded.dtype == value.dtype
+        torch.testing.assert_close(reloaded, value.half().to(value.dtype), rtol=0, atol=0)
+    assert (folder / hub.LOG_FILE).read_text().startswith('{"step": 1')
+    assert hub.available_pretrained() == ["tiny"]
+
+
+def test_an_unknown_name_is_a_clear_error_listing_the_published_ones(published):
+    with pytest.raises(ReadError, match="no published checkpoint 'nope' \\(published: tiny\\)"):
+        resolve_checkpoint("pretrained:nope")
