@@ -30,7 +30,11 @@ def eval_command(
     ),
     planner: str = typer.Option(..., "--planner", help="Planner name (log_replay, constant_velocity, idm, ...)."),
     out: Path = typer.Option(..., "--out", help="Output folder (summary.json, scenarios.csv, config.json)."),
-    checkpoint: str = typer.Option(None, "--checkpoint", help="Run folder, checkpoint or pretrained:NAME (a published checkpoint) for learned planners."),
+    checkpoint: str = typer.Option(
+        None,
+        "--checkpoint",
+        help="Run folder, checkpoint or pretrained:NAME (a published checkpoint) for learned planners.",
+    ),
     samples: int = typer.Option(
         None, "--samples", min=1, help="Scenes generated per plan (gendrive; 1 is the paper's single)."
     ),
