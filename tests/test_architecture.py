@@ -7,7 +7,20 @@ from pathlib import Path
 import gendrive
 
 PACKAGE = Path(gendrive.__file__).parent
-LAYERS = ("geometry", "control", "data", "features", "models", "train", "planning", "sim", "report", "demo", "cli")
+LAYERS = (
+    "geometry",
+    "control",
+    "data",
+    "features",
+    "models",
+    "train",
+    "planning",
+    "sim",
+    "report",
+    "prefs",
+    "demo",
+    "cli",
+)
 
 
 def imported_gendrive_modules(path: Path) -> set[str]:

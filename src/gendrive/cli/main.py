@@ -9,6 +9,7 @@ import typer
 from gendrive import __version__
 from gendrive.cli import bench as bench_cli
 from gendrive.cli import data as data_cli
+from gendrive.cli import prefs as prefs_cli
 from gendrive.cli import render as render_cli
 from gendrive.cli import train as train_cli
 from gendrive.cli.compare import compare_command
@@ -38,6 +39,7 @@ app.add_typer(bench_cli.app, name="bench")
 app.command("compare")(compare_command)
 app.command("render")(render_cli.render)
 app.command("demo")(demo_command)
+app.add_typer(prefs_cli.app, name="prefs")
 
 
 def _version(value: bool) -> None:
