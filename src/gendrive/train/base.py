@@ -24,6 +24,7 @@ import os
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +40,94 @@ from gendrive.models.generator import GenDrive, autocast_for
 from gendrive.train.args import TrainArgs
 from gendrive.train.checkpoint import checkpoint_dir, latest_checkpoint, load_checkpoint, save_checkpoint
 from gendrive.train.scene_metrics import MetricSums, scene_metrics
+
+
+@dataclass(frozen=True)
+class ProcessInfo:
+    """This process in a `torchrun` job (or alone: world 1, rank 0).
+
+    Attributes:
+        world: number of processes.
+        rank: this process's rank.
+        local_rank: its rank on this machine (its GPU).
+        device: where it computes.
+    """
+
+    world: int
+    rank: int
+    local_rank: int
+    device: torch.device
+
+    @property
+    def lead(self) -> bool:
+        """Rank 0, which logs and writes checkpoints."""
+        return self.rank == 0
+
+
+def setup_process(device: str) -> ProcessInfo:
+    """Read torchrun's environment, pick the device and join the process group (nccl on CUDA, gloo on CPU).
+
+    Args:
+        device: `auto` (CUDA when available), `cpu` or `cuda`; on CUDA each rank takes cuda:LOCAL_RANK.
+    """
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank, local_rank = int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0"))
+    use_cuda = device == "cuda" or (device == "auto" and torch.cuda.is_available())
+    where = torch.device(f"cuda:{local_rank}" if use_cuda else "cpu")
+    if use_cuda:
+        torch.cuda.set_device(where)
+    if world > 1 and not torch.distributed.is_initialized():
+        torch.distributed.init_process_group("nccl" if use_cuda else "gloo")
+    return ProcessInfo(world, rank, local_rank, where)
+
+
+def progress_bar(title: str, enabled: bool) -> Progress:
+    """A rich progress bar with a status field, elapsed time and ETA."""
+    return Progress(
+        TextColumn(f"[bold]{title}[/bold]"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[status]}"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        disable=not enabled,
+    )
+
+
+class ScalarLog:
+    """Named scalars to TensorBoard (`OUT/tb`) and to `OUT/metrics.jsonl` (one JSON object per call), lead only.
+
+    Args:
+        out: the run directory.
+        lead: whether this process writes (rank 0).
+        resume_step: when resuming from this step, drop what an interrupted run logged after it (TensorBoard
+            events and JSONL rows), so the resumed curve is the uninterrupted one; None keeps everything.
+    """
+
+    def __init__(self, out: Path, lead: bool, resume_step: int | None = None) -> None:
+        self.out, self.lead = out, lead
+        self.writer = None
+        if not lead:
+            return
+        out.mkdir(parents=True, exist_ok=True)
+        purge = None if resume_step is None else resume_step + 1
+        self.writer = SummaryWriter(str(out / "tb"), purge_step=purge)
+        jsonl = out / "metrics.jsonl"
+        if resume_step is not None and jsonl.exists():
+            rows = [line for line in jsonl.read_text().splitlines() if json.loads(line)["step"] <= resume_step]
+            jsonl.write_text("".join(row + "\n" for row in rows))
+
+    def __call__(self, step: int, values: dict[str, float]) -> None:
+        if not self.lead:
+            return
+        for name, value in values.items():
+            self.writer.add_scalar(name, value, step)
+        with (self.out / "metrics.jsonl").open("a") as f:
+            f.write(json.dumps({"step": step, **values}) + "\n")
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
 
 
 class SkipSampler(Sampler[list[int]]):
@@ -116,15 +205,9 @@ def _checkpoint_on_interrupt(checkpoint, world: int) -> Iterator[None]:
 def train(args: TrainArgs) -> dict[str, float]:
     """Train (or resume) a base diffusion model; returns the final validation metrics (also in OUT/val.json)."""
     # ---------------- distributed set-up, device, seeding ----------------
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    rank, local_rank = int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0"))
-    use_cuda = args.device == "cuda" or (args.device == "auto" and torch.cuda.is_available())
-    device = torch.device(f"cuda:{local_rank}" if use_cuda else "cpu")
-    if use_cuda:
-        torch.cuda.set_device(device)
-    if world > 1 and not torch.distributed.is_initialized():
-        torch.distributed.init_process_group("nccl" if use_cuda else "gloo")
-    lead = rank == 0
+    process = setup_process(args.device)
+    world, rank, device, lead = process.world, process.rank, process.device, process.lead
+    use_cuda = device.type == "cuda"
     torch.manual_seed(args.seed)
     out = Path(args.out)
 
@@ -152,10 +235,9 @@ def train(args: TrainArgs) -> dict[str, float]:
     resume_from = latest_checkpoint(out)
     if resume_from is not None:
         step = load_checkpoint(resume_from, model, optimizer)["step"]
-    ddp = DistributedDataParallel(model, device_ids=[local_rank] if use_cuda else None) if world > 1 else model
-    writer = SummaryWriter(str(out / "tb")) if lead else None
+    ddp = DistributedDataParallel(model, device_ids=[process.local_rank] if use_cuda else None) if world > 1 else model
+    scalars = ScalarLog(out, lead)
     if lead:
-        out.mkdir(parents=True, exist_ok=True)
         (out / "config.json").write_text(json.dumps({"model": model_config.to_dict(), **config}, indent=2) + "\n")
         if resume_from is not None:
             print(f"resuming from {resume_from} (step {step} of {total_steps})")
@@ -163,12 +245,7 @@ def train(args: TrainArgs) -> dict[str, float]:
             print(f"warning: {args.data} has no validation samples; no validation metrics")
 
     def log(values: dict[str, float]) -> None:
-        if not lead:
-            return
-        for name, value in values.items():
-            writer.add_scalar(name, value, step)
-        with (out / "metrics.jsonl").open("a") as f:
-            f.write(json.dumps({"step": step, **values}) + "\n")
+        scalars(step, values)
 
     def checkpoint() -> None:
         if lead:
@@ -184,15 +261,7 @@ def train(args: TrainArgs) -> dict[str, float]:
         return metrics
 
     # ---------------- training loop ----------------
-    progress = Progress(
-        TextColumn("[bold]train base[/bold]"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[status]}"),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-        disable=not (lead and args.progress),
-    )
+    progress = progress_bar("train base", lead and args.progress)
     model.train()
     window_loss, window_start, window_steps = 0.0, time.perf_counter(), 0
     with progress, _checkpoint_on_interrupt(checkpoint, world):
@@ -252,7 +321,7 @@ def train(args: TrainArgs) -> dict[str, float]:
     metrics = validate()
     if lead:
         (out / "val.json").write_text(json.dumps({"step": step, **metrics}, indent=2) + "\n")
-        writer.close()
+    scalars.close()
     if world > 1:
         torch.distributed.barrier()
     return metrics
