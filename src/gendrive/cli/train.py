@@ -1,4 +1,4 @@
-"""`gendrive train ...`: train the base diffusion model (and, later, the reward model and DDPO)."""
+"""`gendrive train ...`: train the base diffusion model and fine-tune it with DDPO (and, later, the reward model)."""
 
 from __future__ import annotations
 
@@ -7,15 +7,18 @@ from pathlib import Path
 import typer
 
 from gendrive.train.args import TrainArgs
+from gendrive.train.ddpo_args import NORMALIZE_MODES, DDPOArgs
 
 app = typer.Typer(
     help="Train the Gen-Drive networks.\n\n"
     "Examples:\n\n"
     "    gendrive train base --data data/cache-small --out runs/base-small --config small\n\n"
-    "    torchrun --nproc_per_node 8 -m gendrive train base --data data/cache --out runs/base --config paper",
+    "    torchrun --nproc_per_node 8 -m gendrive train base --data data/cache --out runs/base --config paper\n\n"
+    "    gendrive train ddpo --data data/cache-ft --base runs/base --reward pdm --out runs/ddpo",
     no_args_is_help=True,
 )
 _D = TrainArgs()
+_F = DDPOArgs()
 
 
 @app.command("base")
@@ -84,3 +87,109 @@ def base(
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(code=2) from exc
     typer.echo(" ".join(f"{k}={v:.4g}" for k, v in metrics.items() if not k.endswith("_gt")))
+
+
+@app.command("ddpo")
+def ddpo(
+    data: Path = typer.Option(..., "--data", "-d", help="A sample cache of fine-tuning contexts.", exists=True),
+    base: str = typer.Option(..., "--base", help="The base generator: a run, a checkpoint or pretrained:NAME."),
+    out: Path = typer.Option(Path(_F.out), "--out", "-o", help="Run directory; an existing run is resumed."),
+    reward: str = typer.Option(
+        _F.reward, "--reward", "-r", help="pdm, another registered reward (e.g. rules), or a scene evaluator's run."
+    ),
+    split: str = typer.Option(_F.split, "--split", help="The cache split the contexts come from."),
+    scenarios: Path = typer.Option(
+        None, "--scenarios", help="Where the cache's source scenarios are (pdm), if not where it was built from."
+    ),
+    steps: int = typer.Option(_F.steps, "--steps", min=0, help="T, fine-tuning steps."),
+    scenes_per_step: int = typer.Option(_F.scenes_per_step, "--scenes", "-m", min=1, help="m, scenes per step."),
+    samples_per_context: int = typer.Option(
+        _F.samples_per_context, "--samples-per-context", min=1, help="Scenes per context (m / this contexts)."
+    ),
+    inner_iterations: int = typer.Option(_F.inner_iterations, "--inner", min=1, help="I, updates per step."),
+    lr: float = typer.Option(_F.lr, "--lr", help="Learning rate (constant)."),
+    clip_range: float = typer.Option(_F.clip_range, "--clip", help="ε, the ratio clip of Eq. (6)."),
+    alpha: float = typer.Option(_F.regularizer_weight, "--alpha", help="α, the regulariser weight of Eq. (5)."),
+    normalize: str = typer.Option(
+        _F.normalize, "--normalize", help=f"Reward normalisation: {' or '.join(NORMALIZE_MODES)}."
+    ),
+    micro_batch: int = typer.Option(
+        _F.micro_batch, "--micro-batch", min=0, help="Contexts per backward pass (0: all at once)."
+    ),
+    seed: int = typer.Option(_F.seed, "--seed", help="Seed of the context order and the rollout noise."),
+    device: str = typer.Option(_F.device, "--device", help="auto, cpu or cuda."),
+    log_every: int = typer.Option(_F.log_every, "--log-every", min=1, help="Log scalars every N steps."),
+    ckpt_every: int = typer.Option(_F.ckpt_every, "--ckpt-every", min=0, help="Checkpoint every N steps."),
+    eval_every: int = typer.Option(
+        _F.eval_every, "--eval-every", min=0, help="Evaluate closed loop every N steps, keep the best (0: off)."
+    ),
+    eval_data: Path = typer.Option(
+        None, "--eval-data", exists=True, help="Validation scenarios for --eval-every (disjoint from --data)."
+    ),
+    eval_samples: int = typer.Option(1, "--eval-samples", min=1, help="Scenes per plan in the evaluation."),
+    eval_limit: int = typer.Option(None, "--eval-limit", min=1, help="Evaluate the first K scenarios only."),
+    eval_workers: int = typer.Option(1, "--eval-workers", min=1, help="Evaluation processes (1: inline)."),
+    no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar."),
+) -> None:
+    """Fine-tune a base generator with DDPO (Algorithm 1, Eqs. (5)-(6)): m scenes per step from the current
+    denoiser, scored by the reward, normalised, then I clipped policy updates of the denoiser (the encoder is
+    frozen) with the regulariser to the logged futures. Paper defaults: m = 32, I = 5, T = 1000, lr 1e-5,
+    ε = 0.01, α = 10. Run the same command again to resume.
+
+    Examples:
+
+        gendrive train ddpo --data cache/ft --base runs/base-small --reward pdm --out runs/ddpo-pdm
+
+        gendrive train ddpo --data cache/ft --base runs/base --reward pdm --steps 2000 --eval-every 250
+        --eval-data runs/val-suite --eval-limit 30 --eval-workers 2 --out runs/ddpo-pdm
+
+        torchrun --nproc_per_node 8 -m gendrive train ddpo --data cache/ft --base runs/base --out runs/ddpo
+    """
+    if eval_every and eval_data is None:
+        raise typer.BadParameter("--eval-every needs --eval-data", param_hint="--eval-data")
+    from gendrive.features.dataset import CachedSamples
+    from gendrive.planning.gendrive_planner import pick_device, resolve_checkpoint
+    from gendrive.sim.checkpoint_eval import ClosedLoopValidator, check_disjoint
+    from gendrive.sim.rewards import RewardContext, reward_from_name
+    from gendrive.train.ddpo import train_ddpo
+
+    try:
+        args = DDPOArgs(
+            data=str(data),
+            split=split,
+            base=str(resolve_checkpoint(base)),
+            out=str(out),
+            reward=reward,
+            seed=seed,
+            device=device,
+            steps=steps,
+            scenes_per_step=scenes_per_step,
+            samples_per_context=samples_per_context,
+            inner_iterations=inner_iterations,
+            lr=lr,
+            clip_range=clip_range,
+            regularizer_weight=alpha,
+            normalize=normalize,
+            micro_batch=micro_batch,
+            log_every=log_every,
+            ckpt_every=ckpt_every,
+            eval_every=eval_every,
+            eval_data=str(eval_data or ""),
+            progress=not no_progress,
+        )
+        samples = CachedSamples(args.data, args.split)
+        context = RewardContext(samples, str(scenarios) if scenarios else None, pick_device(device))
+        reward_fn = reward_from_name(reward, context)
+        validator = None
+        if eval_every:
+            validator = ClosedLoopValidator(str(eval_data), eval_samples, workers=eval_workers, limit=eval_limit)
+            check_disjoint(samples, validator)
+        summary = train_ddpo(args, reward_fn, validator)
+    except (ValueError, FileNotFoundError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(code=2) from exc
+    except FloatingPointError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(code=1) from exc
+    shown = ("reward/mean", "reward/std", "ddpo/approx_kl", "ddpo/clip_fraction", "scenes/collision", "scenes/offroad")
+    typer.echo(" ".join(f"{k}={summary[k]:.4g}" for k in shown if k in summary))
