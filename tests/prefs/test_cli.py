@@ -59,6 +59,13 @@ def test_bad_input_is_refused_with_a_message(prefs_cache, calm_checkpoint, tmp_p
         ],
     )
     assert result.exit_code == 1 and "no split 'test'" in text(result)
+    empty = tmp_path / "not-a-cache"
+    empty.mkdir()
+    result = run(
+        *("prefs", "generate", "--cache", str(empty), "--split", "val", "--checkpoint", str(calm_checkpoint)),
+        *("--out", str(tmp_path / "s2")),
+    )
+    assert result.exit_code == 1 and f"{empty}: no manifest.json" in text(result)
 
 
 def test_guide_steps_parse():

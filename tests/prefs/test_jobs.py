@@ -160,3 +160,23 @@ def test_a_killed_generate_loses_nothing_committed(prefs_cache, tiny_checkpoint,
         assert len(scenes) == total == len({s.key for s in scenes})
         assert {k: v for k, v in ((s.key, s.sha256) for s in scenes) if k in kept} == kept
         assert np.all([s.num_samples == 8 for s in scenes])
+
+
+def test_a_scene_that_fails_is_reported_and_retried(prefs_cache, calm_checkpoint, anchors, tmp_path):
+    root = tmp_path / "store"
+    run_generate(config(prefs_cache, calm_checkpoint, scenes=2), root, anchors)
+    with PreferenceStore.open(root) as store:
+        scene = store.scenes()[0]
+        file = root / scene.file
+        kept = file.read_bytes()
+        file.write_bytes(kept[:100])  # a damaged scene file
+        first = run_pairs(store, PairConfig(pairs=3))
+        assert (first["done"], first["failed"]) == (1, 1)
+        [failure] = store.failures("pairs")
+        assert (
+            failure["item"] == scene.key and "SHA-256 differs" in failure["reason"] and str(file) in failure["reason"]
+        )
+        file.write_bytes(kept)
+        second = run_pairs(store, PairConfig(pairs=3))
+        assert (second["skipped"], second["done"], second["failed"]) == (1, 1, 0)
+        assert store.failures() == []  # the success removed the scene's failure

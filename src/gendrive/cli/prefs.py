@@ -123,7 +123,7 @@ def generate(
         config = GenerateConfig(str(cache), split, checkpoint, guidance, seed, scenes, device)
         with progress_bar("generate") as update:
             summary = run_generate(config, out, chosen, workers, ray, force, bench, progress=update)
-    except (ValueError, RuntimeError) as exc:
+    except (ValueError, RuntimeError, OSError) as exc:
         raise _fail(exc) from exc
     _write_result(out / "generate.json", {**asdict(config), "anchors": chosen.settings}, summary)
     table = Table(
@@ -168,7 +168,7 @@ def pairs(
         config = PairConfig(count, min_discrepancy, seed)
         with PreferenceStore.open(store) as opened, progress_bar("pairs") as update:
             summary = run_pairs(opened, config, workers, ray, progress=update)
-    except (ValueError, RuntimeError) as exc:
+    except (ValueError, RuntimeError, OSError) as exc:
         raise _fail(exc) from exc
     _write_result(store / "pairs.json", asdict(config), summary)
     table = Table(
@@ -210,7 +210,7 @@ def judge(
     try:
         with PreferenceStore.open(store) as opened, progress_bar(f"judge {name}") as update:
             summary = run_judge(opened, name, options, labeller, workers, ray, retry_failed, progress=update)
-    except (ValueError, RuntimeError) as exc:
+    except (ValueError, RuntimeError, OSError) as exc:
         raise _fail(exc) from exc
     _write_result(store / f"judge-{name}-{labeller}.json", {"judge": name, "labeller": labeller, **options}, summary)
     given = ", ".join(f"{k} {v}" for k, v in sorted(summary["labels"].items())) or "none"
@@ -240,7 +240,7 @@ def info(
     try:
         with PreferenceStore.open(store) as opened:
             summary = store_summary(opened)
-    except (ValueError, RuntimeError) as exc:
+    except (ValueError, RuntimeError, OSError) as exc:
         raise _fail(exc) from exc
     if as_json:
         typer.echo(json.dumps(summary, indent=1))

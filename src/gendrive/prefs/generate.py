@@ -252,32 +252,30 @@ def run_generate(
     checkpoint, features = model_features(config.checkpoint)
     anchors.check_config(data.config, f"the cache {config.cache}")
     anchors.check_config(features, f"the model {checkpoint}")
+    info = data.manifest["samples"][config.split]
+    indices = choose_samples(data, config.scenes, config.seed)
+    keys = {int(i): scene_key(info["scenario_id"][i], int(info["step"][i])) for i in indices}
+    evaluation = benchmark_ids(bench_folders)
+    listed = sorted({info["scenario_id"][i] for i in indices} & set(evaluation))
+    if listed and not force:
+        names = sorted({evaluation[i] for i in listed})
+        raise ValueError(
+            f"{len(listed)} scenario(s) of {config.cache} ({config.split}) are evaluation scenarios of benchmark "
+            f"{', '.join(names)} (e.g. {', '.join(listed[:3])}): preference data should come from scenes disjoint "
+            "from the evaluation; choose another cache or split, or pass --force"
+        )
+    settings = {
+        "cache": str(Path(config.cache).resolve()),
+        "split": config.split,
+        "checkpoint": str(checkpoint.resolve()),
+        "guidance": asdict(config.guidance),
+        "seed": config.seed,
+        "anchors": json.dumps(anchors.goals.tolist()),
+    }
     with PreferenceStore.open(store_root, data.config, create=True) as store:
-        goals_json = json.dumps(anchors.goals.tolist())
-        settings = {
-            "cache": str(Path(config.cache).resolve()),
-            "split": config.split,
-            "checkpoint": str(checkpoint.resolve()),
-            "guidance": asdict(config.guidance),
-            "seed": config.seed,
-            "anchors": goals_json,
-        }
         store.check_settings("generate", settings)
-        anchors_path = store.root / ANCHORS_FILE
-        if not anchors_path.exists():
-            anchors.save(anchors_path)
-        info = data.manifest["samples"][config.split]
-        indices = choose_samples(data, config.scenes, config.seed)
-        keys = {int(i): scene_key(info["scenario_id"][i], int(info["step"][i])) for i in indices}
-        evaluation = benchmark_ids(bench_folders)
-        listed = sorted({info["scenario_id"][i] for i in indices} & set(evaluation))
-        if listed and not force:
-            names = sorted({evaluation[i] for i in listed})
-            raise ValueError(
-                f"{len(listed)} scenario(s) of {config.cache} ({config.split}) are evaluation scenarios of benchmark "
-                f"{', '.join(names)} (e.g. {', '.join(listed[:3])}): preference data should come from scenes disjoint "
-                "from the evaluation; choose another cache or split, or pass --force"
-            )
+        if not (store.root / ANCHORS_FILE).exists():
+            anchors.save(store.root / ANCHORS_FILE)
         stored = store.scene_keys()
         todo = [int(i) for i in indices if keys[int(i)] not in stored]
         counts: dict[str, Any] = {"chosen": len(indices), "skipped": len(indices) - len(todo), "done": 0, "failed": 0}

@@ -10,6 +10,7 @@ task's `error` and goes to the store's failures table; the next run retries that
 
 from __future__ import annotations
 
+import hashlib
 import traceback
 from collections import OrderedDict
 from collections.abc import Callable, Iterable, Iterator
@@ -52,8 +53,9 @@ _SCENARIOS: OrderedDict[str, tuple[Scenario, dict[str, Any]]] = OrderedDict()
 
 
 def _scenario(task: SceneTask) -> tuple[Scenario, dict[str, Any]]:
-    """The task's decoded scenario and its per-process cache (the map index), kept for the next scenes."""
-    key = task.scene.scenario_id
+    """The task's decoded scenario and its per-process cache (the map index), kept for the next scenes (by the
+    hash of its bytes: scenarios of two stores may share an id)."""
+    key = hashlib.sha256(task.scenario).hexdigest()
     if key not in _SCENARIOS:
         _SCENARIOS[key] = (decode_scenario(task.scenario), {})
         while len(_SCENARIOS) > KEEP_SCENARIOS:

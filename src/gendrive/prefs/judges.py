@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from gendrive.data.scenario import Scenario
 from gendrive.planning.pdm.plan_scorer import PlanScorer
 from gendrive.prefs.jobs import error_text
 from gendrive.prefs.scene import GeneratedScene
@@ -111,11 +112,12 @@ class RulesJudge(ScoreJudge):
 
     def __init__(self, tie_margin: float = 0.05) -> None:
         super().__init__(tie_margin)
-        self._index: tuple[str, MapIndex] | None = None
+        self._index: tuple[Scenario, MapIndex] | None = None
 
     def _map_index(self, scene: GeneratedScene) -> MapIndex:
-        if self._index is None or self._index[0] != scene.scenario.scenario_id:
-            self._index = (scene.scenario.scenario_id, MapIndex.build(scene.scenario.map))
+        """The map index of the scene's recording, kept for the next scene of the same one."""
+        if self._index is None or self._index[0] is not scene.scenario:
+            self._index = (scene.scenario, MapIndex.build(scene.scenario.map))
         return self._index[1]
 
     def score_samples(self, scene: GeneratedScene, samples: np.ndarray) -> tuple[np.ndarray, list[dict]]:

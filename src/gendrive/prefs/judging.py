@@ -8,6 +8,7 @@ label are stored as 'failed' with the reason; `retry_failed` asks the judge agai
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import Any
 
@@ -82,12 +83,12 @@ def run_judge(
         progress(0, len(scenes))
 
     def inputs(scene) -> dict[str, Any]:
-        pairs = [p.__dict__ for p in by_scene[scene.scene_id]]
+        pairs = [dataclasses.asdict(p) for p in by_scene[scene.scene_id]]
         return {"judge": judge, "options": options, "pairs": pairs}
 
     def on_result(result: dict[str, Any]) -> None:
         if "error" in result:
-            store.add_failure(f"judge.{judge}", result["key"], result["error"])
+            store.add_failure(f"judge.{judge}.{labeller}", result["key"], result["error"])
             counts["failed"] += 1
         else:
             labels: list[Label] = result["labels"]

@@ -19,6 +19,7 @@ a generator seeded by (seed, scene key). Then, per pair:
 from __future__ import annotations
 
 import zlib
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -140,7 +141,7 @@ def run_pairs(
     config: PairConfig,
     workers: int = 1,
     ray_address: str | None = None,
-    progress=None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, Any]:
     """Draw and filter the pairs of every stored scene that has none yet (resumable per scene).
 

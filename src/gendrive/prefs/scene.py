@@ -118,7 +118,8 @@ class GeneratedScene:
         """What a planner observes at t (the recording cut at the step, the logged ego as the simulated one)."""
         ego = self.start_state(vehicle)
         past = stack_states([ego])
-        return PlannerInput(observe(self.scenario, self.step, past), ego, past, self.step, self.step * self.scenario.dt)
+        now = replace(self.scenario, current_index=self.step)
+        return PlannerInput(observe(now, self.step, past), ego, past, self.step, self.step * self.scenario.dt)
 
     def plans(self, vehicle: VehicleParameters | None = None) -> Trajectory:
         """The S ego plans as rear-axle trajectories (arrays (S, T_f x 5 + 1)), global frame, from t on."""

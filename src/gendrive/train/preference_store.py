@@ -20,7 +20,9 @@ and whole per-scene label sets, and a rerun carries on from what is committed):
   flags, and which filter step decided the pair (`DECIDED_BY`); `filter_label` is the label a filter gave;
 * `labels`: one per (pair, judge, labeller): 'A', 'B', 'tie' or 'failed' (with its reason), details (JSON) and
   a UTC timestamp;
-* `failures`: items a stage could not process, with the reason (count in = count out + count failed).
+* `failures`: items a stage could not process, with the reason (count in = count out + count failed); the
+  transaction that stores an item's later success removes its failures, so the table lists what is still missing
+  (stages `generate` and `pairs` by scene key, `judge.<judge>.<labeller>` by scene key).
 
 The store imports nothing above `gendrive.features` (the reward trainer in `gendrive.train` reads it).
 """
@@ -471,6 +473,7 @@ class PreferenceStore:
                     now_utc(),
                 ),
             )
+            c.execute("DELETE FROM failures WHERE stage = 'generate' AND item = ?", (key,))
         return int(cursor.lastrowid)
 
     def scenes(self, scene_ids: Sequence[int] | None = None) -> list[SceneRow]:
@@ -522,6 +525,10 @@ class PreferenceStore:
                     for p in pairs
                 ],
             )
+            c.execute(
+                "DELETE FROM failures WHERE stage = 'pairs' AND item = (SELECT key FROM scenes WHERE scene_id = ?)",
+                (int(scene_id),),
+            )
 
     def pairs(self, decided_by: str | None = None, scene_id: int | None = None) -> list[PairRow]:
         """Stored pairs (optionally only those one step decided, or of one scene), by id."""
@@ -569,6 +576,12 @@ class PreferenceStore:
                 f"{verb} INTO labels (pair_id, judge, labeller, label, reason, details, created) "
                 "VALUES (?, ?, ?, ?, ?, ?, ?)",
                 [(int(x.pair_id), judge, labeller, x.label, x.reason, json.dumps(x.details), created) for x in labels],
+            )
+            ids = ",".join(str(int(x.pair_id)) for x in labels) or "NULL"
+            c.execute(
+                "DELETE FROM failures WHERE stage = ? AND item IN (SELECT s.key FROM scenes s JOIN pairs p ON "
+                f"p.scene_id = s.scene_id WHERE p.pair_id IN ({ids}))",
+                (f"judge.{judge}.{labeller}",),
             )
 
     def labels(self, judge: str | None = None) -> list[dict[str, Any]]:
