@@ -137,6 +137,114 @@ class ModelConfig:
         return config_from_dict(cls, data)
 
 
+@dataclass(frozen=True)
+class EvaluatorConfig:
+    """Sizes and constants of the scene evaluator R (§III-B "Scene Evaluator", `gendrive.models.evaluator`).
+
+    The paper gives the depths (§III-F: 3 query-centric encoder layers, 3 cross-attention decoder layers); where it
+    is silent the width and the attention constants are the generator's (`ModelConfig`), which the evaluator's
+    layers are built from (`layer_config`).
+
+    Attributes:
+        features: the sample sizes of the generator whose scenes are scored (N_a, T_f, M, N_p, ...); a trained
+            evaluator takes them from its generator.
+        d_model: D, the hidden width of every token.
+        num_heads: attention heads.
+        encoder_layers: query-centric encoder layers over the N_a + M tokens of each scene (3).
+        decoder_layers: cross-attention layers, the ego's token attending to its scene's N_a + M tokens (3).
+        mlp_ratio: hidden width of the MLPs as a multiple of D.
+        dropout: dropout on attention outputs and MLPs.
+        knn: each encoder token attends to its `knn` nearest scene elements (by their poses at t).
+        fourier_bands: Fourier frequency bands per relative-position coordinate.
+        relation_hidden: hidden width of the relative-pose embedding MLP.
+        relation_wavelengths: (shortest, longest) Fourier wavelength for relative positions [m].
+        heading_harmonics: harmonics n of cos(n Δheading), sin(n Δheading) in the relation features.
+        position_scale: positions are divided by this before entering the network, and the reconstructed ego
+            positions are predicted in these units [m].
+        speed_scale: the same for speeds [m/s].
+    """
+
+    features: FeatureConfig = field(default_factory=FeatureConfig)
+    d_model: int = 256
+    num_heads: int = 8
+    encoder_layers: int = 3
+    decoder_layers: int = 3
+    mlp_ratio: int = 4
+    dropout: float = 0.1
+    knn: int = 64
+    fourier_bands: int = 8
+    relation_hidden: int = 128
+    relation_wavelengths: tuple[float, float] = (2.0, 400.0)
+    heading_harmonics: int = 3
+    position_scale: float = 20.0
+    speed_scale: float = 10.0
+
+    def __post_init__(self) -> None:
+        if self.encoder_layers < 1 or self.decoder_layers < 1:
+            raise ValueError("the evaluator needs at least one encoder and one decoder layer")
+        self.layer_config()  # the shared layers' own checks (width divisible by heads, k >= 1, ...)
+
+    def layer_config(self) -> ModelConfig:
+        """The `ModelConfig` the shared layers of `gendrive.models.encoder` are built from, with this config's
+        width, heads, MLP ratio, dropout, k, relation embedding and scales. Its `features.history_steps` is T_f:
+        the evaluator runs the generator's trajectory encoder over the T_f future states of each agent."""
+        return ModelConfig(
+            features=dataclasses.replace(self.features, history_steps=self.features.future_steps),
+            d_model=self.d_model,
+            num_heads=self.num_heads,
+            mlp_ratio=self.mlp_ratio,
+            dropout=self.dropout,
+            knn=self.knn,
+            fourier_bands=self.fourier_bands,
+            relation_hidden=self.relation_hidden,
+            relation_wavelengths=self.relation_wavelengths,
+            heading_harmonics=self.heading_harmonics,
+            position_scale=self.position_scale,
+            speed_scale=self.speed_scale,
+        )
+
+    @classmethod
+    def paper(cls) -> EvaluatorConfig:
+        """The paper's depths (3 + 3 layers) at the generator's paper width (D = 256) and sample sizes."""
+        return cls()
+
+    @classmethod
+    def small(cls) -> EvaluatorConfig:
+        """The paper's depths at the small generator's width, on `gendrive.features.SMALL` samples."""
+        return cls(features=SMALL, d_model=64, num_heads=4, dropout=0.0, knn=32, relation_hidden=64)
+
+    @classmethod
+    def preset(cls, name: str) -> EvaluatorConfig:
+        """`paper` or `small`."""
+        presets = {"paper": cls.paper, "small": cls.small}
+        if name not in presets:
+            raise ValueError(f"unknown evaluator config {name!r}; choose one of {sorted(presets)}")
+        return presets[name]()
+
+    def to_dict(self) -> dict[str, Any]:
+        return config_to_dict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> EvaluatorConfig:
+        return config_from_dict(cls, data)
+
+
+def config_differences(expected: Any, actual: Any) -> list[str]:
+    """The fields where two (nested) config dataclasses differ, as `dotted.name: expected != actual` lines."""
+    a, b = _flatten(config_to_dict(expected)), _flatten(config_to_dict(actual))
+    return [f"{key}: {a.get(key)!r} != {b.get(key)!r}" for key in sorted(set(a) | set(b)) if a.get(key) != b.get(key)]
+
+
+def _flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in data.items():
+        if isinstance(value, dict):
+            flat.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
 def config_to_dict(config: Any) -> dict[str, Any]:
     """A (nested) dataclass as a JSON-serialisable dict."""
     return json.loads(json.dumps(dataclasses.asdict(config)))
