@@ -8,17 +8,20 @@ import typer
 
 from gendrive.train.args import TrainArgs
 from gendrive.train.ddpo_args import NORMALIZE_MODES, DDPOArgs
+from gendrive.train.reward_args import RewardArgs
 
 app = typer.Typer(
     help="Train the Gen-Drive networks.\n\n"
     "Examples:\n\n"
     "    gendrive train base --data data/cache-small --out runs/base-small --config small\n\n"
     "    torchrun --nproc_per_node 8 -m gendrive train base --data data/cache --out runs/base --config paper\n\n"
-    "    gendrive train ddpo --data data/cache-ft --base runs/base --reward pdm --out runs/ddpo",
+    "    gendrive train ddpo --data data/cache-ft --base runs/base --reward pdm --out runs/ddpo\n\n"
+    "    gendrive train reward --pairs runs/prefs --judge rules --generator runs/base --out runs/reward",
     no_args_is_help=True,
 )
 _D = TrainArgs()
 _F = DDPOArgs()
+_R = RewardArgs()
 
 
 @app.command("base")
@@ -193,3 +196,89 @@ def ddpo(
         raise typer.Exit(code=1) from exc
     shown = ("reward/mean", "reward/std", "ddpo/approx_kl", "ddpo/clip_fraction", "scenes/collision", "scenes/offroad")
     typer.echo(" ".join(f"{k}={summary[k]:.4g}" for k in shown if k in summary))
+
+
+@app.command("reward")
+def reward(
+    pairs: Path = typer.Option(
+        ..., "--pairs", help="A preference store folder, or an .npz pair file (PairDataset.save).", exists=True
+    ),
+    judge: str = typer.Option(..., "--judge", help="Train on this judge's labels (and on the filter-decided pairs)."),
+    generator: str = typer.Option(
+        ...,
+        "--generator",
+        "-g",
+        help="The generator whose scenes the pairs hold: a run, checkpoint or pretrained:NAME.",
+    ),
+    out: Path = typer.Option(Path(_R.out), "--out", "-o", help="Run directory; an existing run is resumed."),
+    config: str = typer.Option(_R.config, "--config", "-c", help="Evaluator preset: small or paper."),
+    overrides: list[str] = typer.Option(
+        [], "--set", help="Override an evaluator config field, key=value (repeatable)."
+    ),
+    batch_size: int = typer.Option(_R.batch_size, "--batch-size", "-b", min=1, help="Pairs per step per process."),
+    epochs: float = typer.Option(_R.epochs, "--epochs", help="Passes over the training pairs."),
+    max_steps: int = typer.Option(_R.max_steps, "--max-steps", min=0, help="Optimizer steps (overrides --epochs)."),
+    lr: float = typer.Option(_R.lr, "--lr", help="Initial learning rate (decayed x0.95 every 1000 steps)."),
+    reconstruction_weight: float = typer.Option(
+        _R.reconstruction_weight, "--recon-weight", min=0.0, help="Weight of the ego-plan reconstruction loss."
+    ),
+    val_fraction: float = typer.Option(
+        _R.val_fraction, "--val-fraction", min=0.0, max=0.9, help="Share of the contexts whose pairs are held out."
+    ),
+    no_filtered: bool = typer.Option(False, "--no-filtered", help="Leave out the filter-decided pairs."),
+    seed: int = typer.Option(_R.seed, "--seed", help="Seed of weights, held-out split, pair order and dropout."),
+    device: str = typer.Option(_R.device, "--device", help="auto, cpu or cuda."),
+    val_every: int = typer.Option(_R.val_every, "--val-every", min=0, help="Report held-out accuracy every N steps."),
+    ckpt_every: int = typer.Option(_R.ckpt_every, "--ckpt-every", min=0, help="Checkpoint every N steps."),
+    log_every: int = typer.Option(_R.log_every, "--log-every", min=1, help="Log scalars every N steps."),
+    no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar."),
+) -> None:
+    """Train the scene evaluator (reward model) on pairwise preferences with Eq. (4), the Bradley-Terry loss, plus
+    the ego-plan reconstruction loss; ties count with target 1/2. The pairs of a seeded share of the contexts are
+    held out: val.json reports, per judge, the evaluator's pair accuracy on them next to ranking by the PDM score
+    (when the pairs carry it). Run the same command again to resume; torchrun trains with DDP.
+
+    Examples:
+
+        gendrive train reward --pairs runs/prefs --judge rules --generator runs/base-small --out runs/reward
+
+        gendrive train reward --pairs pairs.npz --judge vlm --generator runs/base --config paper --out runs/reward
+
+        torchrun --nproc_per_node 8 -m gendrive train reward --pairs runs/prefs --judge vlm --generator runs/base
+        --config paper --out runs/reward-paper
+    """
+    args = RewardArgs(
+        pairs=str(pairs),
+        judge=judge,
+        generator=generator,
+        out=str(out),
+        config=config,
+        overrides=tuple(overrides),
+        seed=seed,
+        device=device,
+        include_filtered=not no_filtered,
+        val_fraction=val_fraction,
+        reconstruction_weight=reconstruction_weight,
+        batch_size=batch_size,
+        epochs=epochs,
+        max_steps=max_steps,
+        lr=lr,
+        val_every=val_every,
+        ckpt_every=ckpt_every,
+        log_every=log_every,
+        progress=not no_progress,
+    )
+    from gendrive.train.reward import train as train_reward
+
+    try:
+        report = train_reward(args)
+    except (ValueError, FileNotFoundError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(code=2) from exc
+    except FloatingPointError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(code=1) from exc
+    for name, row in report["accuracy"].items():
+        pdm = f", PDM ranking {row['pdm']:.3f}" if row["pdm"] is not None else ""
+        evaluator = "n/a" if row["evaluator"] is None else f"{row['evaluator']:.3f}"
+        typer.echo(f"{name}: held-out pair accuracy {evaluator}{pdm} ({row['pairs']} decided pairs)")
