@@ -8,8 +8,8 @@ At every replanning step (`GenDrivePlanner.plan`):
 3. sample S joint futures of the N_a nearest agents in one batch, from one encoding (`GenDrive.generate`);
 4. roll them out through the dynamics model f (inside `generate`: states every 0.5 s and the ego's every 0.1 s);
 5. choose one ego plan: the only one when S = 1 (the paper's "single"), else by a documented rule
-   (`gendrive.planning.plan_selection`: the PDM score by default, the paper's "Multiple + PDM"), until the learned
-   scene evaluator exists;
+   (`gendrive.planning.plan_selection`: the PDM score by default, the paper's "Multiple + PDM"; `learned`, the
+   scene evaluator's score of the S scenes, "Multiple + Learned");
 6. convert it to the simulator's `Trajectory`: global frame, rear axle, every 0.1 s for T_f x 0.5 s = 5 s,
    starting at the ego now (`gendrive.planning.ego_plans`).
 
@@ -40,12 +40,13 @@ from gendrive.data.scenario import Scenario
 from gendrive.features.frames import heading_to_global, to_global
 from gendrive.features.spec import FutureFeature
 from gendrive.models.dynamics import state_from_history
+from gendrive.models.evaluator import check_generator, generator_config
 from gendrive.models.generator import WEIGHTS_FILE, GenDrive, Generation
 from gendrive.models.hub import is_pretrained, pretrained_path
 from gendrive.planning.base import MIN_PLAN_HORIZON_S, Planner, PlannerInput
 from gendrive.planning.ego_plans import check_plan_start, ego_plans_to_trajectories
 from gendrive.planning.observation_features import ObservationFeaturizer, ObservationSample
-from gendrive.planning.plan_selection import PlanSelector, Selection, make_selector
+from gendrive.planning.plan_selection import GeneratedScenes, PlanSelector, Selection, check_rule, make_selector
 from gendrive.train.checkpoint import latest_checkpoint
 
 
@@ -56,13 +57,15 @@ class GenDrivePlannerConfig:
     Attributes:
         checkpoint: a training run directory (its newest checkpoint is used) or a checkpoint directory.
         samples: S, scenes generated per plan (1: the paper's "single"; the paper's "multiple" is 16).
-        select: rule choosing among S > 1 plans: `pdm` or `medoid` (`gendrive.planning.plan_selection`).
+        select: rule choosing among S > 1 plans: `pdm`, `medoid` or `learned` (`gendrive.planning.plan_selection`).
         seed: seed of the generation noise.
         device: `auto` (CUDA when available), `cpu` or `cuda`.
         threads: torch CPU threads to use; None: 1 in a worker process (one planner per core, as `gendrive eval
             -j N` runs them), torch's own setting in the main process.
         noise: `step` (fresh noise at every replanning step) or `scenario` (the same noise at every step of a
             scenario, see the module docstring).
+        evaluator: the scene evaluator of `select=learned` (a `gendrive train reward` run or checkpoint, or
+            `pretrained:NAME`), trained on scenes of a generator with this checkpoint's config.
     """
 
     checkpoint: str
@@ -72,6 +75,7 @@ class GenDrivePlannerConfig:
     device: str = "auto"
     threads: int | None = None
     noise: str = "step"
+    evaluator: str | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -154,16 +158,24 @@ class GenDrivePlanner(Planner):
 
     @classmethod
     def validate_options(
-        cls, checkpoint: str | Path | None = None, samples: int = 1, noise: str = "step", **_: Any
+        cls,
+        checkpoint: str | Path | None = None,
+        samples: int = 1,
+        noise: str = "step",
+        select: str = "pdm",
+        evaluator: str | Path | None = None,
+        **_: Any,
     ) -> Path:
-        """Check the options that need no model, before any simulation (`gendrive eval` calls this first).
+        """Check the options that need no model, before any simulation (`gendrive eval` calls this first); the
+        scene evaluator is checked by its config against the generator's.
 
         Returns:
             The checkpoint directory (`resolve_checkpoint`).
 
         Raises:
-            ValueError: no checkpoint, `samples` < 1 or an unknown `noise`; `ReadError` (a ValueError): no
-                checkpoint there.
+            ValueError: no checkpoint, `samples` < 1, an unknown `noise` or `select`, `select=learned` without an
+                evaluator or an evaluator for another rule, an evaluator trained for another generator config (the
+                message lists the differing fields); `ReadError` (a ValueError): no checkpoint or evaluator there.
         """
         if checkpoint is None:
             raise ValueError("the gendrive planner needs a checkpoint (a run directory or a checkpoint directory)")
@@ -171,7 +183,11 @@ class GenDrivePlanner(Planner):
             raise ValueError(f"samples must be >= 1, got {samples}")
         if noise not in NOISE_MODES:
             raise ValueError(f"noise must be one of {', '.join(NOISE_MODES)}, got {noise!r}")
-        return resolve_checkpoint(checkpoint)
+        check_rule(select, evaluator)
+        path = resolve_checkpoint(checkpoint)
+        if evaluator is not None:
+            check_generator(resolve_checkpoint(evaluator), generator_config(path))
+        return path
 
     def __init__(
         self,
@@ -182,9 +198,19 @@ class GenDrivePlanner(Planner):
         device: str = "auto",
         threads: int | None = None,
         noise: str = "step",
+        evaluator: str | Path | None = None,
     ) -> None:
-        self.checkpoint = self.validate_options(checkpoint, samples, noise=noise)
-        self.config = GenDrivePlannerConfig(str(checkpoint), int(samples), select, int(seed), device, threads, noise)
+        self.checkpoint = self.validate_options(checkpoint, samples, noise=noise, select=select, evaluator=evaluator)
+        self.config = GenDrivePlannerConfig(
+            str(checkpoint),
+            int(samples),
+            select,
+            int(seed),
+            device,
+            threads,
+            noise,
+            None if evaluator is None else str(evaluator),
+        )
         if threads is None and multiprocessing.parent_process() is not None:
             threads = 1  # worker processes run one planner per core: more threads oversubscribe the CPU
         if threads is not None:
@@ -198,7 +224,10 @@ class GenDrivePlanner(Planner):
                 f"{self.checkpoint}: the model plans {horizon} s ahead; the simulator needs {MIN_PLAN_HORIZON_S} s"
             )
         self.featurizer = ObservationFeaturizer(features, self.device)
-        self.selector: PlanSelector | None = make_selector(select) if samples > 1 else None
+        self.selector: PlanSelector | None = None
+        if samples > 1:
+            scorer = resolve_checkpoint(evaluator) if evaluator is not None else None
+            self.selector = make_selector(select, evaluator=scorer, device=self.device)
         #: the last planning step's intermediate results
         self.last_plan: GenDrivePlan | None = None
 
@@ -228,7 +257,7 @@ class GenDrivePlanner(Planner):
         if self.selector is None:
             selection = Selection(0, np.full(1, np.nan))
         else:
-            selection = self.selector.select(planner_input, plans)
+            selection = self.selector.select(planner_input, plans, GeneratedScenes(sample.batch, scenes.states))
         self.last_plan = self._record(planner_input.iteration, sample, scenes, plans, selection)
         return self.last_plan.trajectory
 
