@@ -87,3 +87,30 @@ def test_a_plan_that_does_not_start_at_the_ego_is_refused(road_cache):
     assert reward(batch, scenes_of(dense)).shape == (1, 1)
     with pytest.raises(ValueError, match="does not match the ego state"):
         shifted(batch, scenes_of(dense))
+
+
+def test_a_learned_reward_is_the_evaluators_score_of_every_scene_and_checks_the_generator(road_cache, tmp_path):
+    import dataclasses
+
+    from gendrive.models.config import EvaluatorConfig, ModelConfig
+    from gendrive.models.evaluator import GENERATOR_KEY, SceneEvaluator
+    from gendrive.models.generator import GenDrive
+
+    generator = dataclasses.replace(ModelConfig.small(), d_model=32, num_heads=2, encoder_layers=1, decoder_layers=1)
+    config = dataclasses.replace(EvaluatorConfig.small(), d_model=32, num_heads=2, encoder_layers=1, decoder_layers=1)
+    torch.manual_seed(0)
+    evaluator = SceneEvaluator(config).eval()
+    evaluator.save_pretrained(tmp_path / "reward", extra_config={GENERATOR_KEY: {"model": generator.to_dict()}})
+    GenDrive(generator).save_pretrained(tmp_path / "base")
+    samples = CachedSamples(road_cache, "train")
+    batch = samples[list(range(len(samples)))]
+    scenes = scenes_of(np.stack([np.stack([plans(10.0, 0.0), plans(6.0, 0.05)])] * len(samples)))
+    context = RewardContext(samples, generator=str(tmp_path / "base"))
+    rewards = reward_from_name(str(tmp_path / "reward"), context)(batch, scenes)
+    with torch.no_grad():
+        expected = evaluator(batch, scenes.states).score
+    assert rewards.shape == (len(samples), 2)
+    torch.testing.assert_close(rewards, expected.float())
+    GenDrive(dataclasses.replace(generator, d_model=64)).save_pretrained(tmp_path / "other")
+    with pytest.raises(ValueError, match="d_model"):
+        reward_from_name(str(tmp_path / "reward"), RewardContext(samples, generator=str(tmp_path / "other")))

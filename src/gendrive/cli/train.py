@@ -181,7 +181,7 @@ def ddpo(
             progress=not no_progress,
         )
         samples = CachedSamples(args.data, args.split)
-        context = RewardContext(samples, str(scenarios) if scenarios else None, pick_device(device))
+        context = RewardContext(samples, str(scenarios) if scenarios else None, pick_device(device), args.base)
         reward_fn = reward_from_name(reward, context)
         validator = None
         if eval_every:

@@ -39,10 +39,12 @@ from gendrive.data.shards import dataset_shards, is_dataset_dir, read_shard, rea
 from gendrive.features.dataset import CachedSamples
 from gendrive.features.spec import FutureFeature
 from gendrive.models.dynamics import state_from_history
+from gendrive.models.evaluator import SceneEvaluator, check_generator, generator_config
 from gendrive.models.generator import Generation
 from gendrive.models.hub import is_pretrained
 from gendrive.planning.base import PlannerInput
 from gendrive.planning.ego_plans import check_plan_start, ego_plans_to_trajectories
+from gendrive.planning.gendrive_planner import resolve_checkpoint
 from gendrive.planning.pdm.config import PDMConfig
 from gendrive.planning.pdm.plan_scorer import PlanScorer
 from gendrive.sim.simulator import initial_ego_state
@@ -57,11 +59,13 @@ class RewardContext:
         samples: the cache split the contexts come from (`sample_info`: scenario id, step, frame of each).
         scenarios: where the source scenarios are, when not at the path the cache's manifest records.
         device: the device the generator runs on (for learned rewards).
+        generator: the generator's run or checkpoint, to check a learned evaluator against (None: not checked).
     """
 
     samples: CachedSamples
     scenarios: str | None = None
     device: torch.device = field(default_factory=lambda: torch.device("cpu"))
+    generator: str | None = None
 
 
 #: builds a reward from its context
@@ -195,15 +199,26 @@ class PDMReward:
 
 
 def learned_reward(checkpoint: str, context: RewardContext) -> RewardFn:
-    """The hook of the learned scene evaluator's score R(𝒮) (§III-B, `gendrive.models.evaluator`).
+    """The learned scene evaluator's score R(𝒮) of every generated scene (§III-B, `gendrive.models.evaluator`),
+    all C x S scenes of a step in one forward pass.
+
+    Args:
+        checkpoint: the evaluator's `gendrive train reward` run, checkpoint or `pretrained:NAME`.
+        context: `generator`, when given, is checked against the generator config the evaluator was trained for.
 
     Raises:
-        ValueError: always, until the evaluator is wired in here.
+        ReadError: no evaluator there; ValueError: an evaluator trained for another generator config.
     """
-    raise ValueError(
-        f"--reward {checkpoint}: learned rewards need the scene evaluator (gendrive.models.evaluator), which is "
-        "not wired into DDPO yet; use --reward pdm"
-    )
+    path = resolve_checkpoint(checkpoint)
+    if context.generator:
+        check_generator(path, generator_config(resolve_checkpoint(context.generator)))
+    evaluator = SceneEvaluator.from_pretrained(path, device=context.device).eval()
+
+    def reward(batch: dict[str, Tensor], scenes: Generation) -> Tensor:
+        with torch.no_grad():
+            return evaluator(batch, scenes.states).score.float().cpu()
+
+    return reward
 
 
 REWARDS: dict[str, RewardFactory] = {"pdm": PDMReward.from_context}
