@@ -46,3 +46,23 @@ def test_exported_weights_are_fp16_and_load_back_as_rounded(published):
 def test_an_unknown_name_is_a_clear_error_listing_the_published_ones(published):
     with pytest.raises(ReadError, match="no published checkpoint 'nope' \\(published: tiny\\)"):
         resolve_checkpoint("pretrained:nope")
+
+
+def test_train_export_publishes_a_run_by_name(tmp_path, monkeypatch):
+    import json
+
+    from typer.testing import CliRunner
+
+    from gendrive.cli.main import app
+
+    monkeypatch.setattr(hub, "WEIGHTS_DIR", tmp_path / "weights")
+    torch.manual_seed(0)
+    GenDrive(TINY).save_pretrained(tmp_path / "run" / "checkpoints" / "step-00000004")
+    (tmp_path / "recipe.json").write_text(json.dumps({"data": "10 SUMO scenarios"}))
+    args = ["train", "export", str(tmp_path / "run"), "--name", "mine", "--recipe", str(tmp_path / "recipe.json")]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    recipe = json.loads((hub.pretrained_path("pretrained:mine") / hub.RECIPE_FILE).read_text())
+    assert recipe["data"] == "10 SUMO scenarios" and recipe["source_checkpoint"].endswith("step-00000004")
+    missing = CliRunner().invoke(app, ["train", "export", str(tmp_path / "nothing"), "--name", "x"])
+    assert missing.exit_code == 2 and "not a gendrive checkpoint" in missing.output

@@ -282,3 +282,38 @@ def reward(
         pdm = f", PDM ranking {row['pdm']:.3f}" if row["pdm"] is not None else ""
         evaluator = "n/a" if row["evaluator"] is None else f"{row['evaluator']:.3f}"
         typer.echo(f"{name}: held-out pair accuracy {evaluator}{pdm} ({row['pairs']} decided pairs)")
+
+
+@app.command("export")
+def export(
+    checkpoint: Path = typer.Argument(..., help="A training run (its newest checkpoint) or a checkpoint directory."),
+    name: str = typer.Option(..., "--name", help="Published name: loaded later as --checkpoint pretrained:NAME."),
+    recipe: Path = typer.Option(
+        None, "--recipe", help="JSON file describing the data recipe and the commands that reproduce the weights."
+    ),
+    fp32: bool = typer.Option(False, "--fp32", help="Keep float32 weights (default: float16, half the size)."),
+) -> None:
+    """Publish a trained generator inside the package (gendrive/models/weights/NAME: safetensors, config, recipe,
+    training log), so that eval, prefs and train ddpo load it by name.
+
+    Examples:
+
+        gendrive train export runs/small10k --name sumo-small-v1 --recipe recipe.json
+
+        gendrive eval --bench sumo-300 --planner gendrive --checkpoint pretrained:sumo-small-v1 --out runs/eval/pub
+    """
+    import json
+
+    from gendrive.data import ReadError
+    from gendrive.models.hub import export_pretrained
+    from gendrive.planning.gendrive_planner import resolve_checkpoint
+
+    try:
+        source = resolve_checkpoint(checkpoint)
+        described = json.loads(recipe.read_text()) if recipe else {}
+    except (ReadError, OSError, ValueError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(code=2) from exc
+    folder = export_pretrained(source, name, described, fp16=not fp32)
+    size = sum(p.stat().st_size for p in folder.iterdir()) / 2**20
+    typer.echo(f"published {source} as pretrained:{name} in {folder} ({size:.1f} MiB)")
