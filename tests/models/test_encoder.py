@@ -26,7 +26,7 @@ def test_encoding_shapes_and_padding_are_as_documented(encoder):
         enc = encoder(batch)
     L, D, na = SMALL.num_agents + SMALL.num_map_polylines, TINY.d_model, SMALL.num_predicted
     assert enc.tokens.shape == (2, L, D)
-    assert enc.neighbors.shape == (2, L, TINY.knn) and enc.relations.shape == (2, L, TINY.knn, D)
+    assert enc.neighbors.shape == (2, L, TINY.knn) and enc.relations.materialize(L).shape == (2, L, TINY.knn, D)
     assert enc.agent_relations.shape == (2, na, na, D)
     assert enc.route_tokens.shape == (2, SMALL.num_route_polylines, D) and enc.route_relations.shape[1:] == (8, D)
     assert enc.valid[:, :7].all() and not enc.valid[:, 7 : SMALL.num_agents].any()

@@ -16,8 +16,9 @@ Deviation from VBD, for speed: VBD has one token per agent and action step (N_a 
 agent (N_a tokens) holds the whole sequence, which divides the denoiser's cost by T_f (it runs K times for every
 plan) and is what makes 16 samples at paper size fit in ~1 s on a 2-core CPU (benchmarks/model_latency.py).
 
-Everything that depends on the scene only (keys and values of both cross-attentions, agent relations) is computed
-once per plan by `prepare`; `forward` then runs every diffusion step for any number S of samples per scene.
+Everything that depends on the scene only (keys and values of both cross-attentions, agent relations in the
+layout the attention multiplies with) is computed once per plan by `prepare`; `forward` then runs every diffusion
+step for any number S of samples per scene without recomputing or copying any of it.
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ class DenoiserContext:
     Attributes:
         agent_tokens: (B, N_a, D) the scene tokens C_i of the predicted agents.
         agent_valid: (B, N_a) bool.
-        agent_relations: (B, N_a, N_a, D).
+        agent_relations: (B, H, N_a, N_a, d), `AgentAttention.relation_layout` of the encoding's.
         current_state: (B, N_a, 4) states at t (x, y, heading, speed) in the ego frame.
         scene_memory: per block, keys and values of the agent-scene cross-attention, each (B, N_a, H, k, d).
         scene_mask: (B, N_a, k) bool.
@@ -123,7 +124,7 @@ class Denoiser(nn.Module):
         """
         na = self.config.features.num_predicted
         agent_neighbors = encoding.neighbors[:, :na]  # (B, N_a, k)
-        agent_relations = encoding.relations[:, :na]  # (B, N_a, k, D)
+        agent_relations = encoding.relations.materialize(na)  # (B, N_a, k, D)
         route_tokens = encoding.route_tokens.unsqueeze(1)  # (B, 1, R, D)
         route_relations = encoding.route_relations.unsqueeze(1)
         scene_memory, route_memory = [], []
@@ -134,7 +135,7 @@ class Denoiser(nn.Module):
         return DenoiserContext(
             agent_tokens=encoding.tokens[:, :na],
             agent_valid=encoding.valid[:, :na],
-            agent_relations=encoding.agent_relations,
+            agent_relations=AgentAttention.relation_layout(encoding.agent_relations, self.config.num_heads),
             current_state=current_state,
             scene_memory=scene_memory,
             scene_mask=encoding.neighbor_valid[:, :na],

@@ -26,7 +26,7 @@ from gendrive.data.scenario import AgentType
 from gendrive.features.spec import AgentFeature, MapElement, MapFeature
 from gendrive.models.config import ModelConfig
 from gendrive.models.frames import relative_pose, rotate, to_local, wrap_angle
-from gendrive.models.layers import MLP, NeighborAttention, RelationEmbedding, SelfAttention
+from gendrive.models.layers import MLP, FactoredRelations, NeighborAttention, RelationEmbedding, SelfAttention
 
 #: Box sizes are divided by this before entering the network [m].
 SIZE_SCALE = 5.0
@@ -42,7 +42,8 @@ class SceneEncoding:
         poses: (B, N + M, 3) anchor pose of each element (agent pose at t; first polyline point and heading).
         neighbors: (B, N + M, k) indices of each element's k nearest elements.
         neighbor_valid: (B, N + M, k) bool.
-        relations: (B, N + M, k, D) embeddings of each neighbour's pose in the element's frame.
+        relations: embeddings of each neighbour's pose in the element's frame, (B, N + M, k) pairs kept factored
+            (`FactoredRelations.materialize` gives the (B, rows, k, D) embeddings).
         agent_relations: (B, N_a, N_a, D) embeddings of agent j's pose in agent i's frame.
         route_tokens: (B, R, D) route polylines.
         route_valid: (B, R) bool.
@@ -54,7 +55,7 @@ class SceneEncoding:
     poses: Tensor
     neighbors: Tensor
     neighbor_valid: Tensor
-    relations: Tensor
+    relations: FactoredRelations
     agent_relations: Tensor
     route_tokens: Tensor
     route_valid: Tensor
@@ -115,7 +116,7 @@ class PolylineEncoder(nn.Module):
         super().__init__()
         D = config.d_model
         self.position_scale = config.position_scale
-        self.point = nn.Sequential(nn.Linear(4, D // 2), nn.ReLU(), nn.Linear(D // 2, D))
+        self.point = nn.Sequential(nn.Linear(4, D // 2), nn.ReLU(inplace=True), nn.Linear(D // 2, D))
 
     def forward(self, points: Tensor, valid: Tensor, anchor: Tensor) -> Tensor:
         """Args:
@@ -131,7 +132,7 @@ class PolylineEncoder(nn.Module):
         dh = wrap_angle(points[..., MapFeature.HEADING] - heading)
         feats = torch.cat([xy, dh.cos().unsqueeze(-1), dh.sin().unsqueeze(-1)], dim=-1)  # (B, M, N_p, 4)
         feats = torch.where(valid.unsqueeze(-1), feats, 0.0)
-        x = self.point(feats).masked_fill(~valid.unsqueeze(-1), float("-inf")).amax(dim=-2)  # (B, M, D)
+        x = self.point(feats).masked_fill_(~valid.unsqueeze(-1), float("-inf")).amax(dim=-2)  # (B, M, D)
         return torch.where(valid.any(-1, keepdim=True), x, 0.0)
 
 
@@ -153,7 +154,8 @@ class QueryCentricLayer(nn.Module):
         self.ln_mlp = nn.LayerNorm(D)
         self.mlp = MLP(D, config.mlp_ratio * D, D, config.dropout)
 
-    def forward(self, x: Tensor, neighbors: Tensor, relations: Tensor, mask: Tensor) -> Tensor:
+    def forward(self, x: Tensor, neighbors: Tensor, relations: Tensor | FactoredRelations, mask: Tensor) -> Tensor:
+        """x (B, L, D) -> (B, L, D); the other arguments as in `NeighborAttention.forward`."""
         x = x + self.attn(self.ln_attn(x), neighbors, relations, mask)
         return x + self.mlp(self.ln_mlp(x))
 
@@ -211,12 +213,11 @@ class SceneEncoder(nn.Module):
         near, neighbors = torch.topk(dist, min(cfg.knn, L), dim=-1, largest=False)  # (B, L, k)
         neighbor_valid = torch.isfinite(near) & valid.unsqueeze(-1)
         neighbor_pose = poses[torch.arange(B, device=x.device)[:, None, None], neighbors]  # (B, L, k, 3)
-        relations = self.relation(relative_pose(poses.unsqueeze(2), neighbor_pose))  # (B, L, k, D)
+        relations = self.relation.factored(relative_pose(poses.unsqueeze(2), neighbor_pose), cfg.num_heads)
 
         # 3. query-centric fusion
-        laid_out = NeighborAttention.relation_layout(relations, cfg.num_heads)  # (B, L, H, k, d)
         for layer in self.layers:
-            x = layer(x, neighbors, laid_out, neighbor_valid)
+            x = layer(x, neighbors, relations, neighbor_valid)
         tokens = torch.where(valid.unsqueeze(-1), self.ln_f(x), 0.0)
 
         # 4. what the denoiser reuses: agent-agent relations of the N_a predicted agents, the ego's route
