@@ -71,7 +71,7 @@ def test_the_reward_needs_the_source_scenarios_and_a_known_name(road_cache, tmp_
         reward_from_name("pdm", RewardContext(samples, scenarios=str(tmp_path / "gone")))
     with pytest.raises(ValueError, match=r"unknown reward 'nope'.*pdm"):
         reward_from_name("nope", RewardContext(samples))
-    with pytest.raises(ValueError, match="scene evaluator"):
+    with pytest.raises(ReadError, match="not a gendrive checkpoint or run"):  # a folder holding no evaluator
         reward_from_name(str(tmp_path), RewardContext(samples))
 
 
