@@ -66,3 +66,15 @@ def test_train_export_publishes_a_run_by_name(tmp_path, monkeypatch):
     assert recipe["data"] == "10 SUMO scenarios" and recipe["source_checkpoint"].endswith("step-00000004")
     missing = CliRunner().invoke(app, ["train", "export", str(tmp_path / "nothing"), "--name", "x"])
     assert missing.exit_code == 2 and "not a gendrive checkpoint" in missing.output
+
+
+def test_the_shipped_checkpoint_loads_by_name_with_its_recipe():
+    import json
+
+    assert "sumo-small-v1" in hub.available_pretrained()
+    folder = resolve_checkpoint("pretrained:sumo-small-v1")
+    model = GenDrive.from_pretrained(folder)
+    assert model.config.features.route_order == "driven"
+    recipe = json.loads((folder / hub.RECIPE_FILE).read_text())
+    assert recipe["weights_dtype"] == "float16" and any("gendrive train base" in c for c in recipe["commands"])
+    assert (folder / hub.WEIGHTS_FILE).stat().st_size <= 20 * 2**20

@@ -31,6 +31,9 @@ def demo_command(
     cases: int = typer.Option(_D.cases, "--cases", min=0, help="BEV pictures of the N best and N worst scenarios."),
     threads: int = typer.Option(_D.threads, "--threads", min=1, help="torch threads (training, each eval worker)."),
     seed: int = typer.Option(_D.seed, "--seed", help="Seed of the towns, the model and the sampling."),
+    pretrained: str = typer.Option(
+        _D.pretrained, "--pretrained", help="Published checkpoint evaluated next to the demo's model ('' for none)."
+    ),
     force: bool = typer.Option(False, "--force", help="Redo every stage instead of reusing finished ones."),
 ) -> None:
     """Run Gen-Drive end to end on a fresh machine: synthesise SUMO towns, cache samples, train the small model,
@@ -43,6 +46,8 @@ def demo_command(
         gendrive demo --out runs/demo
 
         gendrive demo --out /tmp/tiny --scenarios 8 --train-steps 5 --eval-scenarios 2 --samples 2 --cases 1
+
+        gendrive demo --out runs/demo --pretrained ""
     """
     from gendrive.demo.pipeline import DemoError, run_demo
 
@@ -61,6 +66,7 @@ def demo_command(
         samples=samples,
         threads=threads,
         cases=cases,
+        pretrained=pretrained,
         force=force,
     )
     command = "gendrive " + shlex.join(sys.argv[sys.argv.index("demo") :]) if "demo" in sys.argv else "gendrive demo"

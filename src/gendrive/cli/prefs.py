@@ -14,6 +14,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from gendrive.cli.data import progress_bar
+from gendrive.models.hub import DEFAULT_PRETRAINED, PREFIX
 
 app = typer.Typer(
     help="Preference data for the scene evaluator (paper §III-D): guided scenes towards K-means anchor goals, pairs "
@@ -71,7 +72,11 @@ def parse_steps(text: str, num_steps: int | None = None) -> tuple[int, ...] | No
 def generate(
     cache: Path = typer.Option(..., "--cache", help="Sample cache the scenes come from.", exists=True),
     split: str = typer.Option(..., "--split", help="Its split to take scenes from (train or val)."),
-    checkpoint: str = typer.Option(..., "--checkpoint", help="Generator: a training run or checkpoint folder."),
+    checkpoint: str = typer.Option(
+        f"{PREFIX}{DEFAULT_PRETRAINED}",
+        "--checkpoint",
+        help="Generator: a training run, a checkpoint or pretrained:NAME.",
+    ),
     out: Path = typer.Option(..., "--out", "-o", help="Preference store folder (created; a previous run resumed)."),
     anchors: Path = typer.Option(
         None,

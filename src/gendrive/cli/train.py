@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 
+from gendrive.models.hub import DEFAULT_PRETRAINED, PREFIX
 from gendrive.train.args import TrainArgs
 from gendrive.train.ddpo_args import NORMALIZE_MODES, DDPOArgs
 from gendrive.train.reward_args import RewardArgs
@@ -95,7 +96,9 @@ def base(
 @app.command("ddpo")
 def ddpo(
     data: Path = typer.Option(..., "--data", "-d", help="A sample cache of fine-tuning contexts.", exists=True),
-    base: str = typer.Option(..., "--base", help="The base generator: a run, a checkpoint or pretrained:NAME."),
+    base: str = typer.Option(
+        f"{PREFIX}{DEFAULT_PRETRAINED}", "--base", help="The base generator: a run, a checkpoint or pretrained:NAME."
+    ),
     out: Path = typer.Option(Path(_F.out), "--out", "-o", help="Run directory; an existing run is resumed."),
     reward: str = typer.Option(
         _F.reward, "--reward", "-r", help="pdm, another registered reward (e.g. rules), or a scene evaluator's run."

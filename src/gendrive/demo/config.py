@@ -9,6 +9,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from gendrive.models.hub import DEFAULT_PRETRAINED
+
 #: the held-out evaluation towns are synthesised from seed + this offset (their SUMO runs draw other towns)
 EVAL_SEED_OFFSET = 10_000
 
@@ -44,6 +46,8 @@ class DemoConfig:
             with other jobs, one thread trained 3-4 times faster than two (threads spinning against each other);
             on an idle 2-core machine two threads are about 1.45 times faster (`--threads 2`).
         cases: BEV pictures of this many best and this many worst Gen-Drive scenarios.
+        pretrained: a published checkpoint (`gendrive.models.hub`, `--checkpoint pretrained:NAME`) evaluated next
+            to the model the demo trains, single and multiple, on the same held-out scenarios; "" leaves it out.
         force: redo every stage instead of reusing finished ones.
     """
 
@@ -67,6 +71,7 @@ class DemoConfig:
     select: str = "pdm"
     threads: int = 1
     cases: int = 2
+    pretrained: str = DEFAULT_PRETRAINED
     force: bool = False
 
     def __post_init__(self) -> None:

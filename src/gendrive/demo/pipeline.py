@@ -9,7 +9,8 @@ Stages (each resumable, timed and reused on a rerun unless its settings changed 
 4. `cache`: training samples at the small feature sizes (`gendrive.features.cache`);
 5. `train`: the small Gen-Drive model (`gendrive.train.base.train`, Eq. (3));
 6. closed-loop evaluation of Gen-Drive with one sample per plan (the paper's "single") and with S samples chosen
-   by the PDM score (the paper's "Multiple + PDM");
+   by the PDM score (the paper's "Multiple + PDM"), for the model trained here and for the published checkpoint
+   (`DemoConfig.pretrained`, `gendrive.models.hub`), each row saying which model it is;
 7. `cases`: the best and worst Gen-Drive scenarios re-simulated, one planning step recorded (`gendrive.demo.cases`);
 8. `report`: `OUT/report.html` from the saved results (`gendrive.demo.report`).
 
@@ -42,6 +43,7 @@ from gendrive.demo.report import write_demo_report
 from gendrive.demo.stages import ProgressFn, Stage, StageRunner, StageTiming
 from gendrive.features.cache import CacheOptions, build_cache
 from gendrive.features.spec import SMALL
+from gendrive.models.hub import PREFIX
 from gendrive.planning.gendrive_planner import GenDrivePlanner
 from gendrive.sim.evaluate import EvalConfig, evaluate
 from gendrive.sim.metrics import CLS_METRICS
@@ -61,36 +63,53 @@ class PlannerRun:
         label: row name and folder under `eval/`.
         planner: registered planner name.
         description: what it is (shown in the report).
-        learned: needs the trained model.
+        learned: a Gen-Drive model plans.
+        checkpoint: the learned planner's model: None for the model the demo trains, else a published checkpoint
+            (`pretrained:NAME`).
+        samples: generated scenes per plan of a learned planner (1: the paper's "single").
     """
 
     label: str
     planner: str
     description: str
     learned: bool = False
+    checkpoint: str | None = None
+    samples: int = 1
 
 
 def planner_runs(config: DemoConfig) -> tuple[PlannerRun, ...]:
-    """The evaluated planners, baselines first."""
-    return (
+    """The evaluated planners: the baselines, the model the demo trains, and the published checkpoint."""
+    baselines = (
         PlannerRun("log_replay", "log_replay", "the expert: replays the logged ego future (an oracle, reads the log)"),
         PlannerRun("constant_velocity", "constant_velocity", "straight on at the current speed and heading"),
         PlannerRun("idm", "idm", "nuPlan's IDM planner along the route centreline"),
         PlannerRun("pdm_closed", "pdm_closed", "PDM-Closed (tuplan_garage): 15 IDM proposals, PDM score"),
-        PlannerRun(
-            "gendrive_single",
-            "gendrive",
-            "Gen-Drive, the small model trained here, one generated scene per plan (the paper's 'single')",
-            learned=True,
-        ),
-        PlannerRun(
-            "gendrive_multi",
-            "gendrive",
-            f"Gen-Drive, {config.samples} scenes generated per plan from one encoding, the ego plan chosen by "
-            f"the {config.select.upper()} score (the paper's 'Multiple + PDM')",
-            learned=True,
-        ),
     )
+    multiple = (
+        f"{config.samples} scenes generated per plan from one encoding, the ego plan chosen by the "
+        f"{config.select.upper()} score (the paper's 'Multiple + PDM')"
+    )
+    single = "one generated scene per plan (the paper's 'single')"
+    own = "Gen-Drive, the small model trained here"
+    learned = [
+        PlannerRun("gendrive_single", "gendrive", f"{own}, {single}", learned=True),
+        PlannerRun("gendrive_multi", "gendrive", f"{own}, {multiple}", learned=True, samples=config.samples),
+    ]
+    if config.pretrained:
+        name = f"{PREFIX}{config.pretrained}"
+        published = f"Gen-Drive, the published checkpoint {name} (gendrive.models.hub)"
+        learned += [
+            PlannerRun("published_single", "gendrive", f"{published}, {single}", learned=True, checkpoint=name),
+            PlannerRun(
+                "published_multi",
+                "gendrive",
+                f"{published}, {multiple}",
+                learned=True,
+                checkpoint=name,
+                samples=config.samples,
+            ),
+        ]
+    return (*baselines, *learned)
 
 
 def machine_facts() -> dict[str, Any]:
@@ -170,15 +189,13 @@ def _train(paths: DemoPaths, config: DemoConfig) -> Callable[[ProgressFn], str]:
 def eval_config(paths: DemoPaths, config: DemoConfig, run: PlannerRun) -> EvalConfig:
     """The closed-loop evaluation of one planner: 1 Hz, iLQR (the paper's), held-out scenarios."""
     options: tuple[str, ...] = ()
-    samples = None
     if run.learned:
-        samples = config.samples if run.label == "gendrive_multi" else 1
         options = (f"select={config.select}", f"seed={config.seed}", f"threads={config.threads}")
     return EvalConfig(
         data=str(paths.eval_data),
         planner=run.planner,
-        checkpoint=str(paths.run) if run.learned else None,
-        samples=samples,
+        checkpoint=(run.checkpoint or str(paths.run)) if run.learned else None,
+        samples=run.samples if run.learned else None,
         options=options,
         replan_hz=1.0,
         tracker="ilqr",
@@ -266,8 +283,8 @@ def build_stages(config: DemoConfig, paths: DemoPaths) -> list[Stage]:
         ),
     ]
     for run in (r for r in runs if r.learned):
-        stages.append(_eval_stage(config, paths, run, ("synth-eval", "train")))
-    multi = runs[-1]
+        stages.append(_eval_stage(config, paths, run, ("synth-eval",) if run.checkpoint else ("synth-eval", "train")))
+    multi = next(r for r in runs if r.label == "gendrive_multi")
     stages.append(
         Stage(
             "cases",
@@ -284,6 +301,8 @@ def build_stages(config: DemoConfig, paths: DemoPaths) -> list[Stage]:
 def _eval_stage(config: DemoConfig, paths: DemoPaths, run: PlannerRun, inputs: tuple[str, ...]) -> Stage:
     evaluation = eval_config(paths, config, run)
     settings = {k: v for k, v in asdict(evaluation).items() if k not in ("workers", "data", "checkpoint")}
+    if run.checkpoint:  # a published model: its name is part of what the stage computed
+        settings["checkpoint"] = run.checkpoint
     return Stage(
         f"eval-{run.label}",
         f"closed-loop evaluation of {run.label} on the held-out scenarios (1 Hz, iLQR)",

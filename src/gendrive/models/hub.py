@@ -17,11 +17,11 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from safetensors.torch import load_file, save_file
-
 from gendrive.data.errors import ReadError
 
 PREFIX = "pretrained:"
+#: the published base generator the preference and fine-tuning stages start from by default (and the demo shows)
+DEFAULT_PRETRAINED = "sumo-small-v1"
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 WEIGHTS_FILE = "model.safetensors"
 CONFIG_FILE = "config.json"
@@ -66,6 +66,8 @@ def export_pretrained(checkpoint: str | Path, name: str, recipe: dict[str, Any],
     Returns:
         The published folder.
     """
+    from safetensors.torch import load_file, save_file  # torch only when exporting: the CLI imports this module
+
     checkpoint = Path(checkpoint)
     weights = load_file(checkpoint / WEIGHTS_FILE)
     if fp16:
