@@ -14,7 +14,7 @@ each pre-LN and residual, and a head that reads T_f × 2 actions out of each tok
 
 Deviation from VBD, for speed: VBD has one token per agent and action step (N_a × T_f tokens); here one token per
 agent (N_a tokens) holds the whole sequence, which divides the denoiser's cost by T_f (it runs K times for every
-plan) and is what makes 16 samples at paper size fit in ~1 s on a 2-core CPU (benchmarks/model_latency.py).
+plan; a plan of 16 samples at paper size takes 1.3-2.5 s on the shared 2-core CPU, benchmarks/model_latency.py).
 
 Everything that depends on the scene only (keys and values of both cross-attentions, agent relations in the
 layout the attention multiplies with) is computed once per plan by `prepare`; `forward` then runs every diffusion
