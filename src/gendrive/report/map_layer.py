@@ -153,7 +153,7 @@ def _lanes(roadmap: RoadMap, style: BevStyle, region, transform: Transform) -> l
     for connectors, alpha in ((False, 1.0), (True, style.connector_alpha)):
         segments = split_polylines(lanes.centerlines, keep & (lanes.is_connector == connectors))
         if segments:
-            lines = _lines(segments, style.lane, style.lane_width, "solid", Z["lane"], transform)
+            lines = _lines(segments, style.lane, style.lane_width, style.lane_style, Z["lane"], transform)
             lines.set_alpha(alpha)
             out.append(lines)
     xy, heading = arc_marks(lanes.centerlines, keep & ~lanes.is_connector, style.chevron_spacing)

@@ -47,6 +47,7 @@ class BevStyle:
         area_colors: fill of other map areas by `AreaType` value (missing kinds are not drawn).
         lane: lane centrelines and their direction chevrons.
         lane_width: centreline width [pt].
+        lane_style: centreline line style (a matplotlib linestyle: "solid", "dotted", ...).
         connector_alpha: opacity of junction connectors' centrelines.
         chevron_spacing: distance between direction chevrons along a lane [m].
         chevron_size: chevron half-length along the lane [m].
@@ -82,6 +83,7 @@ class BevStyle:
     )
     lane: str = "#aeb3bc"
     lane_width: float = 0.6
+    lane_style: str = "solid"
     connector_alpha: float = 0.55
     chevron_spacing: float = 12.0
     chevron_size: float = 0.7
