@@ -155,6 +155,7 @@ def ddpo(
         raise typer.BadParameter("--eval-every needs --eval-data", param_hint="--eval-data")
     from gendrive.features.dataset import CachedSamples
     from gendrive.planning.gendrive_planner import pick_device, resolve_checkpoint
+    from gendrive.prefs import rules_reward
     from gendrive.sim.checkpoint_eval import ClosedLoopValidator, check_disjoint
     from gendrive.sim.rewards import RewardContext, reward_from_name
     from gendrive.train.ddpo import train_ddpo
@@ -185,6 +186,7 @@ def ddpo(
         )
         samples = CachedSamples(args.data, args.split)
         context = RewardContext(samples, str(scenarios) if scenarios else None, pick_device(device), args.base)
+        rules_reward.register()
         reward_fn = reward_from_name(reward, context)
         validator = None
         if eval_every:

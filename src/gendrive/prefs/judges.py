@@ -105,6 +105,27 @@ class ScoreJudge(Judge):
         return [labels[p.pair.pair_id] for p in pairs]
 
 
+def rules_scores(scene: GeneratedScene, samples: np.ndarray, index: MapIndex) -> tuple[np.ndarray, list[dict]]:
+    """The `rules` score of some of a scene's samples: nuPlan's CLS metrics of each sample as a simulation of the
+    recording, combined as the closed-loop score (module docstring; also the DDPO reward `rules`).
+
+    Args:
+        scene: the generated scene.
+        samples: (n,) which of its S samples.
+        index: the map index of the scene's recording.
+
+    Returns:
+        (n,) scores in [0, 1], and each sample's metric scores.
+    """
+    scores, details = [], []
+    for j in samples:  # the metrics score one simulated scenario at a time
+        results = run_metrics(MetricContext(scene.history(int(j)), index), list(CLS_METRICS))
+        metric_scores = {name: r.score for name, r in results.items()}
+        scores.append(scenario_score(metric_scores))
+        details.append(metric_scores)
+    return np.asarray(scores, dtype=np.float64), details
+
+
 class RulesJudge(ScoreJudge):
     """`rules` (module docstring)."""
 
@@ -121,14 +142,7 @@ class RulesJudge(ScoreJudge):
         return self._index[1]
 
     def score_samples(self, scene: GeneratedScene, samples: np.ndarray) -> tuple[np.ndarray, list[dict]]:
-        index = self._map_index(scene)
-        scores, details = [], []
-        for j in samples:  # the metrics score one simulated scenario at a time
-            results = run_metrics(MetricContext(scene.history(int(j)), index), list(CLS_METRICS))
-            metric_scores = {name: r.score for name, r in results.items()}
-            scores.append(scenario_score(metric_scores))
-            details.append(metric_scores)
-        return np.asarray(scores), details
+        return rules_scores(scene, samples, self._map_index(scene))
 
 
 class PDMJudge(ScoreJudge):

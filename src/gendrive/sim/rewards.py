@@ -12,7 +12,8 @@
   sample, the scenario id, step and frame, and the source dataset's path (`ScenarioStore`). The ego is the
   logged ego at that step with the simulator's vehicle geometry (nuPlan's Pacifica, `initial_ego_state`), so
   the reward is the score the planner's selection would give these plans there;
-* a name added with `register_reward` (the hook of the rule judge, `rules`, once it exists);
+* a name added with `register_reward`: `rules`, the rule judge's score, registered from the prefs layer above
+  (`gendrive.prefs.rules_reward.register`, called by the CLI);
 * a run or checkpoint directory or `pretrained:NAME`: a learned scene evaluator (§III-B), `learned_reward`.
 
 Cost: the map is indexed once per scenario (`MapIndex`, 0.1-0.2 s for a WOMD map); the scorers of the last
