@@ -22,7 +22,9 @@ and whole per-scene label sets, and a rerun carries on from what is committed):
   a UTC timestamp;
 * `failures`: items a stage could not process, with the reason (count in = count out + count failed); the
   transaction that stores an item's later success removes its failures, so the table lists what is still missing
-  (stages `generate` and `pairs` by scene key, `judge.<judge>.<labeller>` by scene key).
+  (stages `generate` and `pairs` by scene key, `judge.<judge>.<labeller>` by scene key);
+* `label_claims`, `label_skips`, `labeller_tokens`: the labelling page's claims, skips and access tokens
+  (`gendrive.train.label_queue`, `gendrive.train.labeller_tokens`; created on first use).
 
 The store imports nothing above `gendrive.features` (the reward trainer in `gendrive.train` reads it).
 """
@@ -343,7 +345,13 @@ class PreferenceStore:
                     f"{path}: preference store format {meta.get('format_version')}, this gendrive reads "
                     f"{FORMAT_VERSION}"
                 )
-            saved = FeatureConfig.from_dict(meta["feature_config"])
+            try:
+                saved = FeatureConfig.from_dict(meta["feature_config"])
+            except (KeyError, TypeError, ValueError) as exc:
+                raise StoreError(
+                    f"{path}: the store's feature config is not one this gendrive reads ({exc}); it was built by "
+                    "another version or for other features"
+                ) from exc
             if feature_config is not None and saved != feature_config:
                 diff = _config_differences(dataclasses.asdict(saved), dataclasses.asdict(feature_config))
                 raise StoreError(
@@ -530,9 +538,13 @@ class PreferenceStore:
                 (int(scene_id),),
             )
 
-    def pairs(self, decided_by: str | None = None, scene_id: int | None = None) -> list[PairRow]:
-        """Stored pairs (optionally only those one step decided, or of one scene), by id."""
+    def pairs(
+        self, decided_by: str | None = None, scene_id: int | None = None, pair_id: int | None = None
+    ) -> list[PairRow]:
+        """Stored pairs (optionally only those one step decided, of one scene, or the one of `pair_id`), by id."""
         query, args = "SELECT " + ", ".join(f.name for f in dataclasses.fields(PairRow)) + " FROM pairs WHERE 1", []
+        if pair_id is not None:
+            query, args = query + " AND pair_id = ?", [*args, int(pair_id)]
         if decided_by is not None:
             query, args = query + " AND decided_by = ?", [*args, decided_by]
         if scene_id is not None:
