@@ -15,9 +15,11 @@ from gendrive.models.config import ModelConfig, apply_overrides
 from gendrive.models.denoiser import Denoiser
 from gendrive.models.generator import GenDrive
 from gendrive.testing import random_batch
+from gendrive.train import ddpo
 from gendrive.train.base import ProcessInfo
 from gendrive.train.checkpoint import latest_checkpoint, list_checkpoints
 from gendrive.train.ddpo import (
+    chunk_loss,
     encode_contexts,
     normalize_rewards,
     policy_update,
@@ -308,3 +310,72 @@ def test_two_cpu_processes_fine_tune_with_ddp_and_gloo(small_cache, base_checkpo
     before, after = load_file(base_checkpoint / "model.safetensors"), load_file(final / "model.safetensors")
     assert any(not torch.equal(before[n], after[n]) for n in before if n.startswith("denoiser."))
     assert len((out / "metrics.jsonl").read_text().splitlines()) == 2  # rank 0 logs
+
+
+@pytest.mark.parametrize("value", [float("inf"), float("-inf")])
+def test_infinite_rewards_stop_the_run_with_the_last_good_checkpoint(ddpo_args, value):
+    calls = {"n": 0}
+
+    def one_infinite_at_step_2(batch, scenes):
+        calls["n"] += 1
+        rewards = ego_final_y(batch, scenes).clone()
+        if calls["n"] == 2:
+            rewards[0, 1] = value
+        return rewards
+
+    args = ddpo_args(steps=3)
+    with pytest.raises(FloatingPointError, match=r"DDPO step 2: 1 of 8 rewards \(test\) are NaN or infinite"):
+        train_ddpo(args, one_infinite_at_step_2)
+    assert [c.name for c in list_checkpoints(args.out)] == ["step-00000001"]
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("-inf")])
+def test_non_finite_log_probabilities_stop_the_run_with_the_last_good_checkpoint(
+    ddpo_args, tmp_path, monkeypatch, value
+):
+    """A rollout whose ego log-probabilities (of the step's sampling policy) are not finite: the run stops before
+    any update of that step, its last checkpoint is the previous step's, equal to a run of that many steps."""
+    calls = {"n": 0}
+
+    def broken_at_step_2(model, batch, num_samples, generator):
+        roll = rollout(model, batch, num_samples, generator)
+        calls["n"] += 1
+        if calls["n"] == 2:
+            roll.log_probs[3, 0, 0] = value
+        return roll
+
+    monkeypatch.setattr(ddpo, "rollout", broken_at_step_2)
+    args = ddpo_args(steps=3)
+    with pytest.raises(FloatingPointError, match="DDPO step 2: the rollout's log-probabilities are not finite") as info:
+        train_ddpo(args, ego_final_y)
+    assert [c.name for c in list_checkpoints(args.out)] == ["step-00000001"]
+    assert "step-00000001" in str(info.value)
+    monkeypatch.undo()
+    one = ddpo_args(out=str(tmp_path / "one"), steps=1)
+    train_ddpo(one, ego_final_y)
+    a = load_file(latest_checkpoint(args.out) / "model.safetensors")
+    b = load_file(latest_checkpoint(one.out) / "model.safetensors")
+    assert all(torch.equal(a[name], b[name]) for name in a)
+
+
+@pytest.mark.parametrize("ckpt_every", [1, 0])
+def test_a_non_finite_loss_stops_before_the_update_naming_what_is_kept(ddpo_args, monkeypatch, ckpt_every):
+    """The loss turns NaN at step 2's second inner iteration (after one update of that step): nothing of step 2 is
+    saved; the message names the last checkpoint, or the base model when none was written."""
+    calls = {"n": 0}
+
+    def nan_at_the_fourth_call(*args):
+        loss, pieces = chunk_loss(*args)
+        calls["n"] += 1
+        return (loss * float("nan"), pieces) if calls["n"] == 4 else (loss, pieces)
+
+    monkeypatch.setattr(ddpo, "chunk_loss", nan_at_the_fourth_call)
+    args = ddpo_args(steps=3, ckpt_every=ckpt_every)  # 2 inner iterations a step
+    with pytest.raises(
+        FloatingPointError, match="DDPO step 2: the fine-tuning loss is nan at inner iteration 2"
+    ) as info:
+        train_ddpo(args, ego_final_y)
+    kept = [c.name for c in list_checkpoints(args.out)]
+    assert kept == (["step-00000001"] if ckpt_every else [])
+    expected = "the last good checkpoint is" if ckpt_every else f"no checkpoint yet: the base model {args.base}"
+    assert expected in str(info.value)

@@ -406,7 +406,8 @@ def train_ddpo(args: DDPOArgs, reward: RewardFn, validate: Validator | None = No
     def stop(reason: str, save: bool) -> NoReturn:
         """Stop the run; `save` writes the current state first (the last good one when no update of this step ran)."""
         last = checkpoint() if save else latest_checkpoint(out)
-        raise FloatingPointError(f"DDPO step {step + 1}: {reason}; stopped. The last good checkpoint is {last}")
+        kept = f"the last good checkpoint is {last}" if last else f"no checkpoint yet: the base model {args.base}"
+        raise FloatingPointError(f"DDPO step {step + 1}: {reason}; stopped, {kept}")
 
     def evaluate_checkpoint() -> None:
         """Closed-loop evaluation of the current state (once per checkpoint), keeping the best in best/."""
