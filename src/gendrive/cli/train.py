@@ -47,6 +47,18 @@ def base(
     val_samples: int = typer.Option(_D.val_samples, "--val-samples", min=1, help="Generated scenes per val sample."),
     ckpt_every: int = typer.Option(_D.ckpt_every, "--ckpt-every", min=0, help="Checkpoint every N steps."),
     log_every: int = typer.Option(_D.log_every, "--log-every", min=1, help="Log scalars every N steps."),
+    perturb: float = typer.Option(
+        _D.perturb,
+        "--perturb",
+        min=0.0,
+        max=1.0,
+        help="Share of moving egos placed beside their logged pose with a target back to the log (0: off, paper).",
+    ),
+    perturb_lateral: float = typer.Option(_D.perturb_lateral, "--perturb-lateral", min=0.0, help="Max offset [m]."),
+    perturb_heading: float = typer.Option(_D.perturb_heading, "--perturb-heading", min=0.0, help="Max turn [rad]."),
+    perturb_return: float = typer.Option(
+        _D.perturb_return, "--perturb-return", min=0.1, help="Seconds until the target is back on the log."
+    ),
     no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar."),
 ) -> None:
     """Train the base diffusion model with Eq. (3); checkpoints, TensorBoard logs and metrics under --out.
@@ -59,6 +71,8 @@ def base(
         gendrive train base --data cache/small --out runs/small --config small --epochs 5
 
         gendrive train base --data cache/womd --out runs/paper --config paper --set dropout=0.0 --max-steps 50000
+
+        gendrive train base --data cache/sumo10k --out runs/sumo --config small --perturb 0.5 --perturb-lateral 1.0
 
         torchrun --nproc_per_node 8 -m gendrive train base --data cache/womd --out runs/paper --config paper
     """
@@ -81,6 +95,10 @@ def base(
         val_samples=val_samples,
         ckpt_every=ckpt_every,
         log_every=log_every,
+        perturb=perturb,
+        perturb_lateral=perturb_lateral,
+        perturb_heading=perturb_heading,
+        perturb_return=perturb_return,
         progress=not no_progress,
     )
     from gendrive.train.base import train

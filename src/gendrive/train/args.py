@@ -40,6 +40,15 @@ class TrainArgs:
     """consecutive cached samples read together (`BlockBatchSampler`; 1: fully shuffled)"""
     num_workers: int = 0
     """DataLoader worker processes"""
+    # ego-state perturbation (`gendrive.train.perturbation`; a deviation from the paper, off by default)
+    perturb: float = 0.0
+    """share of the moving egos placed beside their logged pose, with a target that returns to the log"""
+    perturb_lateral: float = 1.0
+    """lateral offset ~ U(-this, this) [m]"""
+    perturb_heading: float = 0.1
+    """heading offset ~ U(-this, this) [rad]"""
+    perturb_return: float = 3.0
+    """seconds until the perturbed ego's target is back on the log"""
     # validation, logging, checkpoints
     val_every: int = 500
     """validate every this many steps (and at the end; 0: only at the end)"""

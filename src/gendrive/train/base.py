@@ -39,6 +39,7 @@ from gendrive.models.config import ModelConfig, apply_overrides, config_to_dict
 from gendrive.models.generator import GenDrive, autocast_for
 from gendrive.train.args import TrainArgs
 from gendrive.train.checkpoint import checkpoint_dir, latest_checkpoint, load_checkpoint, save_checkpoint
+from gendrive.train.perturbation import EgoPerturbation, perturb_ego
 from gendrive.train.scene_metrics import MetricSums, scene_metrics
 
 
@@ -260,6 +261,8 @@ def train(args: TrainArgs) -> dict[str, float]:
         log({f"val/{name}": value for name, value in metrics.items()})
         return metrics
 
+    perturbation = EgoPerturbation(args.perturb, args.perturb_lateral, args.perturb_heading, args.perturb_return)
+
     # ---------------- training loop ----------------
     progress = progress_bar("train base", lead and args.progress)
     model.train()
@@ -279,7 +282,10 @@ def train(args: TrainArgs) -> dict[str, float]:
             for batch in loader:
                 # ALGO LOGIC: Eq. (3) with one noise level per scene
                 batch = to_device(batch, device)
-                k, noise = sample_noise(model, batch["agents"].shape[0], step_generator(args.seed, rank, step))
+                generator = step_generator(args.seed, rank, step)
+                k, noise = sample_noise(model, batch["agents"].shape[0], generator)
+                if perturbation.probability > 0:
+                    batch, _ = perturb_ego(batch, perturbation, model_config.features.future_interval, generator)
                 for group in optimizer.param_groups:
                     group["lr"] = learning_rate(args, step)
                 with autocast_for(device):
