@@ -191,8 +191,20 @@ def pairs(
 @app.command("judge")
 def judge(
     store: Path = typer.Argument(..., help="Preference store folder.", exists=True),
-    name: str = typer.Option("rules", "--judge", help="Judge: rules (nuPlan sub-scores) or pdm (PDM-Closed's scorer)."),
-    tie_margin: float = typer.Option(0.05, "--tie-margin", min=0.0, help="Score differences up to this are ties."),
+    name: str = typer.Option(
+        "rules", "--judge", help="Judge: rules (nuPlan sub-scores), pdm (PDM-Closed's scorer) or vlm (a chat endpoint)."
+    ),
+    tie_margin: float = typer.Option(
+        None, "--tie-margin", min=0.0, help="rules, pdm: score differences up to this are ties [0.05]."
+    ),
+    option: list[str] = typer.Option(
+        [],
+        "--option",
+        "-o",
+        help="A judge option key=value (repeatable); vlm: base_url, model, api_key_env, no_key, cache_dir "
+        "[STORE/vlm-cache], concurrency, timeout, retries, backoff, parse_retries, temperature, max_tokens, "
+        "image_size, price_in, price_out (per 1k tokens).",
+    ),
     labeller: str = typer.Option("auto", "--labeller", help="Name the labels are stored under."),
     retry_failed: bool = typer.Option(False, "--retry-failed", help="Ask again about pairs labelled 'failed'."),
     workers: int = typer.Option(None, "--workers", "-j", min=1, help="Worker processes [one per core]; 1 inline."),
@@ -206,13 +218,27 @@ def judge(
         gendrive prefs judge runs/prefs --judge rules
 
         gendrive prefs judge runs/prefs --judge pdm --tie-margin 0.02 -j 2
+
+        gendrive prefs judge runs/prefs --judge vlm -o base_url=https://api.openai.com/v1 -o model=gpt-4o
+        -o api_key_env=OPENAI_API_KEY -o concurrency=8 -o price_in=0.0025 -o price_out=0.01 -j 1
+
+        gendrive prefs judge runs/prefs --judge vlm -o base_url=http://127.0.0.1:8000/v1 -o model=qwen2-vl
+        -o no_key=true --labeller qwen2-vl
+
+    The vlm judge caches every answer (by a hash of the request) under STORE/vlm-cache unless -o cache_dir=...:
+    a rerun makes no request; pairs it could not label are 'failed' with the reason (--retry-failed asks again).
     """
+    from gendrive.data.options import parse_key_values
     from gendrive.prefs.judging import run_judge
     from gendrive.train.preference_store import PreferenceStore
 
     workers = _workers(workers, ray)
-    options = {"tie_margin": tie_margin}
     try:
+        options = parse_key_values(option)
+        if tie_margin is not None:
+            options["tie_margin"] = tie_margin
+        if name == "vlm":
+            options.setdefault("cache_dir", str((store / "vlm-cache").resolve()))
         with PreferenceStore.open(store) as opened, progress_bar(f"judge {name}") as update:
             summary = run_judge(opened, name, options, labeller, workers, ray, retry_failed, progress=update)
     except (ValueError, RuntimeError, OSError) as exc:

@@ -3,7 +3,8 @@
 A judge answers `judge(pairs) -> labels`: for each `PairToJudge` (the pair's row and its scene), one
 `gendrive.train.preference_store.Label`: 'A', 'B', 'tie', or 'failed' with a reason (never a guess). A judge
 is built once per worker process with its options (`make_judge(name, **options)`) and may be handed pairs of
-several scenes at once. New judges (a VLM, people) subclass `Judge` and `register_judge` themselves.
+several scenes at once. New judges (a VLM, people) subclass `Judge` and `register_judge` themselves; those in
+modules of their own are listed in `JUDGE_MODULES` (`vlm`: `gendrive.prefs.vlm`), imported on first use.
 
 Two judges score each side of a pair on its own and compare the scores (`ScoreJudge`: each sample a pair refers to
 is scored once per call; |score A - score B| <= `tie_margin` is a tie):
@@ -22,6 +23,7 @@ Tie margins (0.05 by default) are ours; the paper does not define ties.
 
 from __future__ import annotations
 
+import importlib
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -164,6 +166,8 @@ class PDMJudge(ScoreJudge):
 
 
 JUDGES: dict[str, type[Judge]] = {"rules": RulesJudge, "pdm": PDMJudge}
+#: judges in modules of their own (heavier imports), imported when first asked for by name
+JUDGE_MODULES = {"vlm": "gendrive.prefs.vlm"}
 
 
 def register_judge(judge: type[Judge]) -> type[Judge]:
@@ -180,8 +184,10 @@ def make_judge(name: str, **options: Any) -> Judge:
     Raises:
         ValueError: an unknown name, or an option the judge does not take.
     """
+    if name not in JUDGES and name in JUDGE_MODULES:
+        importlib.import_module(JUDGE_MODULES[name])  # registers itself
     if name not in JUDGES:
-        raise ValueError(f"unknown judge {name!r}; choose one of {', '.join(sorted(JUDGES))}")
+        raise ValueError(f"unknown judge {name!r}; choose one of {', '.join(sorted({*JUDGES, *JUDGE_MODULES}))}")
     try:
         return JUDGES[name](**options)
     except TypeError as exc:

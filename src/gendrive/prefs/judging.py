@@ -54,7 +54,7 @@ def run_judge(
 
     Args:
         store: the preference store.
-        judge: a registered judge name (`rules`, `pdm`).
+        judge: a registered judge name (`rules`, `pdm`, `vlm`).
         options: the judge's options (e.g. {"tie_margin": 0.05}).
         labeller: the labeller name its labels are stored under.
         workers, ray_address: as `gendrive.sim.dispatch.make_dispatcher`.
