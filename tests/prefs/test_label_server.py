@@ -7,9 +7,12 @@ from __future__ import annotations
 import base64
 import http.client
 import io
+import os
 import shutil
 import socket
 import sqlite3
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -21,7 +24,9 @@ import numpy as np
 import pytest
 import uvicorn
 from PIL import Image
+from typer.testing import CliRunner
 
+from gendrive.cli.main import app
 from gendrive.data.serialize import encode_scenario
 from gendrive.features import SMALL
 from gendrive.prefs.label_server import LabelSettings, create_app, is_loopback
@@ -271,3 +276,63 @@ def test_labelling_by_key_presses_in_headless_chromium(store_root, tmp_path):
         assert c.execute("SELECT COUNT(*) FROM label_skips").fetchone()[0] == 0
         claims = c.execute("SELECT pair_id, labeller FROM label_claims").fetchall()
     assert claims in ([], [(judged[4], "ana")])  # the last pair, unless closing the page gave it back
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_the_command_prints_a_token_per_labeller_and_serves_only_with_it(store_root):
+    port = free_port()
+    command = [str(Path(sys.executable).parent / "gendrive"), "prefs", "label", str(store_root)]
+    command += ["--host", "0.0.0.0", "--port", str(port), "-l", "ana", "--size", "64"]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", "OMP_NUM_THREADS": "1"}
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    try:
+        lines = []
+        while not any("?token=" in line for line in lines):
+            line = process.stdout.readline()
+            assert line, "the command ended early:\n" + "".join(lines)
+            lines.append(line)
+        assert "5 pairs to label (1 scene(s))" in " ".join("".join(lines).split())
+        token = next(line for line in lines if "?token=" in line).split("?token=")[1].strip()
+        url = f"http://127.0.0.1:{port}"
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                refused = httpx.post(url + "/api/next", timeout=30)
+                break
+            except httpx.ConnectError:
+                assert time.monotonic() < deadline, "the server did not start"
+                time.sleep(0.1)
+        assert refused.status_code == 401
+        shown = httpx.post(url + "/api/next", headers={"Authorization": f"Bearer {token}"}, timeout=60)
+        assert shown.status_code == 200 and shown.json()["progress"]["labeller"] == "ana"
+    finally:
+        process.terminate()
+        process.wait(timeout=30)
+    result = CliRunner().invoke(app, ["prefs", "label", str(store_root), "--revoke", "ana"])
+    assert result.exit_code == 0 and "ana: 1 token(s) revoked" in result.output
+    with PreferenceStore.open(store_root) as store:
+        assert labeller_tokens.labeller_of(store, token) is None
+
+
+def test_the_command_refuses_bad_input_with_a_message(store_root, tmp_path):
+    def run(*args: str):
+        return CliRunner().invoke(app, ["prefs", "label", *args])
+
+    result = run(str(store_root), "--host", "0.0.0.0")
+    assert result.exit_code == 1 and "needs tokens: name the labellers with --labeller" in " ".join(
+        result.output.split()
+    )
+    result = run(str(store_root), "-l", "no/slash")
+    assert result.exit_code == 1 and "use 1-64 letters" in result.output
+    (tmp_path / "empty").mkdir()
+    result = run(str(tmp_path / "empty"))
+    assert result.exit_code == 1 and "no preference store here" in " ".join(result.output.split())
+    with PreferenceStore.open(tmp_path / "no-pairs", SMALL, create=True):
+        pass
+    result = run(str(tmp_path / "no-pairs"))
+    assert result.exit_code == 1 and "no pairs left to the judges" in " ".join(result.output.split())

@@ -23,7 +23,8 @@ app = typer.Typer(
     "    gendrive prefs generate --cache runs/demo/cache --split val --checkpoint runs/demo/train --out runs/prefs\n\n"
     "    gendrive prefs pairs runs/prefs\n\n"
     "    gendrive prefs judge runs/prefs --judge rules\n\n"
-    "    gendrive prefs info runs/prefs",
+    "    gendrive prefs info runs/prefs\n\n"
+    "    gendrive prefs label runs/prefs -l ana -l ben",
     no_args_is_help=True,
 )
 console = Console()
@@ -312,3 +313,71 @@ def info(
         console.print(matrix)
     for stage, n in summary["failures"].items():
         console.print(f"[yellow]{stage}: {n} failure(s)[/yellow]")
+
+
+@app.command("label")
+def label(
+    store: Path = typer.Argument(..., help="Preference store folder.", exists=True),
+    host: str = typer.Option("127.0.0.1", "--host", help="Interface to bind; any but loopback needs tokens."),
+    port: int = typer.Option(8765, "--port", min=1, max=65535, help="Port to serve on."),
+    labellers: list[str] = typer.Option(
+        [], "--labeller", "-l", help="A labeller's name (repeatable); off loopback each gets a new token, printed."
+    ),
+    revoke: list[str] = typer.Option([], "--revoke", help="Revoke every token of this labeller and exit (repeatable)."),
+    labels_per_pair: int = typer.Option(1, "--labels-per-pair", min=1, help="People to label each pair."),
+    claim_ttl: float = typer.Option(300.0, "--claim-ttl", min=1.0, help="Seconds a shown pair stays reserved."),
+    size: int = typer.Option(512, "--size", min=64, help="Side of each picture [px]."),
+) -> None:
+    """Serve the labelling page: one pair at a time, both sides' bird's-eye pictures and waypoints, keys A / B /
+    = (tie) / S (skip) / U (undo); every answer goes to the store at once as a label of judge `human` under the
+    labeller's name, and two people labelling at once never get the same pair. Bound to 127.0.0.1 by default
+    (labellers named in the address); bound to any other interface every request needs the labeller's token.
+
+    Examples:
+
+        gendrive prefs label runs/prefs                     # then open http://127.0.0.1:8765/
+
+        gendrive prefs label runs/prefs -l ana -l ben       # only these names, one address each
+
+        gendrive prefs label runs/prefs --host 0.0.0.0 -l ana -l ben --labels-per-pair 2
+
+        gendrive prefs label runs/prefs --revoke ben        # ben's tokens stop working at once
+    """
+    import socket
+
+    from gendrive.prefs.label_server import LabelSettings, create_app, is_loopback, serve
+    from gendrive.train import labeller_tokens
+    from gendrive.train.label_queue import check_labeller_name
+    from gendrive.train.preference_store import PreferenceStore
+
+    try:
+        for name in (*labellers, *revoke):
+            check_labeller_name(name)
+        if revoke:
+            with PreferenceStore.open(store) as opened:
+                for name in revoke:
+                    console.print(f"{name}: {labeller_tokens.revoke(opened, name)} token(s) revoked")
+            return
+        require_token = not is_loopback(host)
+        if require_token and not labellers:
+            raise ValueError(f"bound to {host} the page needs tokens: name the labellers with --labeller NAME")
+        settings = LabelSettings(store, require_token, tuple(labellers) or None, labels_per_pair, claim_ttl, size)
+        web = create_app(settings)
+        if web.state.counts["pairs"] == 0:
+            raise ValueError(f"{store}: no pairs left to the judges; run `gendrive prefs pairs {store}` first")
+        shown = socket.gethostname() if host in ("0.0.0.0", "::") else host
+        base = f"http://{f'[{shown}]' if ':' in shown else shown}:{port}/"
+        if require_token:
+            with PreferenceStore.open(store) as opened:
+                addresses = {name: f"{base}?token={labeller_tokens.issue(opened, name)}" for name in labellers}
+        else:
+            addresses = {name: f"{base}?labeller={name}" for name in labellers} or {"anyone": base}
+    except (ValueError, RuntimeError, OSError) as exc:
+        raise _fail(exc) from exc
+    counts = web.state.counts
+    console.print(f"{escape(str(store))}: {counts['pairs']} pairs to label ({counts['scenes']} scene(s))")
+    for name, address in addresses.items():
+        console.print(f"  {escape(name)}: {escape(address)}", soft_wrap=True)
+    if require_token:
+        console.print("each address holds its labeller's token; `--revoke NAME` ends it")
+    serve(web, host, port)

@@ -134,11 +134,13 @@ def _rounded(waypoints: np.ndarray) -> list[list[float]]:
 
 
 def create_app(settings: LabelSettings) -> FastAPI:
-    """The labelling app (module docstring); the store is checked first (`check_store`)."""
+    """The labelling app (module docstring); the store is checked first (`check_store`: its counts are kept as
+    `app.state.counts`)."""
     root = Path(settings.store)
-    check_store(root)
+    counts = check_store(root)
     page = resources.files("gendrive.prefs").joinpath(*PAGE).read_text(encoding="utf-8")
     app = FastAPI(title="gendrive labelling page", docs_url=None, redoc_url=None, openapi_url=None)
+    app.state.counts = counts
 
     def queue(store: PreferenceStore) -> LabelQueue:
         return LabelQueue(store, settings.labels_per_pair, settings.claim_ttl)
