@@ -48,3 +48,71 @@ def test_contexts_from_the_validation_suite_are_refused(tmp_path):
     check_disjoint(samples, ClosedLoopValidator(str(dataset(tmp_path / "other", ["x"]))))
     with pytest.raises(ValueError, match=r"3 scenario\(s\) .* also fine-tuning contexts \(a, b, c\)"):
         check_disjoint(samples, ClosedLoopValidator(str(data)))
+
+
+def test_ddpo_sweep_evaluates_the_checkpoints_at_the_given_steps_and_reuses_them(tmp_path):
+    """Table III on a tiny run: steps 0 (the base model), 1 and 2 closed loop on a one-scenario suite."""
+    from typer.testing import CliRunner
+
+    from gendrive.cli.main import app
+    from gendrive.features.spec import FutureFeature
+    from gendrive.train.ddpo import train_ddpo
+    from gendrive.train.ddpo_args import DDPOArgs
+
+    contexts = dataset(tmp_path / "contexts", ["ctx-a", "ctx-b"])
+    build_cache(contexts, tmp_path / "cache", CacheOptions(config=SMALL, config_name="small", stride=1.0))
+    torch.manual_seed(0)
+    GenDrive(apply_overrides(ModelConfig.small(), TINY)).save_pretrained(tmp_path / "base")
+    run = tmp_path / "ddpo"
+    args = DDPOArgs(
+        data=str(tmp_path / "cache"),
+        base=str(tmp_path / "base"),
+        out=str(run),
+        steps=2,
+        scenes_per_step=4,
+        samples_per_context=2,
+        inner_iterations=1,
+        lr=1e-3,
+        ckpt_every=1,
+        keep_checkpoints=0,
+        progress=False,
+    )
+    train_ddpo(args, lambda batch, scenes: scenes.ego_plan[..., -1, FutureFeature.Y])
+    suite = dataset(tmp_path / "suite", ["val-a", "val-b"])
+    command = ["train", "ddpo-sweep", str(run), "--steps", "2,0,1", "--data", str(suite), "--samples", "1"]
+    command += ["--limit", "1", "--out", str(tmp_path / "sweep")]
+    result = CliRunner().invoke(app, command)
+    assert result.exit_code == 0, result.output
+    table = json.loads((tmp_path / "sweep" / "table3.json").read_text())
+    assert [r["step"] for r in table["rows"]] == [0, 1, 2]
+    assert table["rows"][0]["checkpoint"] == str(tmp_path / "base")
+    assert table["rows"][2]["checkpoint"].endswith("step-00000002")
+    assert all(r["scenarios_scored"] == 1 and 0.0 <= r["score"] <= 1.0 and not r["reused"] for r in table["rows"])
+    assert table["best_step"] == max(table["rows"], key=lambda r: r["score"])["step"]
+    assert table["validator"]["select"] == "pdm" and table["validator"]["samples"] == 1
+    evaluated = json.loads((tmp_path / "sweep" / "step-00000001" / "config.json").read_text())["eval"]
+    assert evaluated["checkpoint"].endswith("step-00000001") and evaluated["planner"] == "gendrive"
+    again = CliRunner().invoke(app, command)
+    assert again.exit_code == 0 and again.output.count("reused") == 3
+    missing = CliRunner().invoke(app, [*command[:4], "1,5", *command[5:]])
+    assert missing.exit_code == 2 and "no checkpoint of step 5" in missing.output
+    assert "step-00000001, step-00000002" in missing.output and "--keep-checkpoints 0" in missing.output
+
+
+def test_a_finished_evaluation_is_reused_only_with_the_same_settings(tmp_path):
+    from dataclasses import replace
+
+    from gendrive.sim.evaluate import EvalConfig
+    from gendrive.sim.resume import evaluate_once, finished_summary
+
+    suite = dataset(tmp_path / "suite", ["val-a"])
+    config = EvalConfig(data=str(suite), planner="constant_velocity", tracker="lqr")
+    assert finished_summary(config, tmp_path / "eval") is None
+    first, reused = evaluate_once(config, tmp_path / "eval")
+    assert not reused and first["scenarios_scored"] == 1
+    again, reused = evaluate_once(replace(config, workers=2), tmp_path / "eval")  # how the work is spread
+    assert reused and again == json.loads((tmp_path / "eval" / "summary.json").read_text())
+    assert again["score"] == first["score"]
+    assert finished_summary(replace(config, tracker="ilqr"), tmp_path / "eval") is None
+    (tmp_path / "eval" / "summary.json").write_text("{")  # a damaged summary is not a finished evaluation
+    assert finished_summary(config, tmp_path / "eval") is None

@@ -144,6 +144,9 @@ def ddpo(
     device: str = typer.Option(_F.device, "--device", help="auto, cpu or cuda."),
     log_every: int = typer.Option(_F.log_every, "--log-every", min=1, help="Log scalars every N steps."),
     ckpt_every: int = typer.Option(_F.ckpt_every, "--ckpt-every", min=0, help="Checkpoint every N steps."),
+    keep_checkpoints: int = typer.Option(
+        _F.keep_checkpoints, "--keep-checkpoints", min=0, help="Newest checkpoints kept (0: all, for ddpo-sweep)."
+    ),
     eval_every: int = typer.Option(
         _F.eval_every, "--eval-every", min=0, help="Evaluate closed loop every N steps, keep the best (0: off)."
     ),
@@ -198,6 +201,7 @@ def ddpo(
             micro_batch=micro_batch,
             log_every=log_every,
             ckpt_every=ckpt_every,
+            keep_checkpoints=keep_checkpoints,
             eval_every=eval_every,
             eval_data=str(eval_data or ""),
             progress=not no_progress,
@@ -219,6 +223,66 @@ def ddpo(
         raise typer.Exit(code=1) from exc
     shown = ("reward/mean", "reward/std", "ddpo/approx_kl", "ddpo/clip_fraction", "scenes/collision", "scenes/offroad")
     typer.echo(" ".join(f"{k}={summary[k]:.4g}" for k in shown if k in summary))
+
+
+@app.command("ddpo-sweep")
+def ddpo_sweep(
+    run: Path = typer.Argument(..., help="A `gendrive train ddpo` run folder.", exists=True, file_okay=False),
+    steps: str = typer.Option(..., "--steps", help="DDPO steps to evaluate, comma-separated (0: the base model)."),
+    data: Path = typer.Option(None, "--data", exists=True, help="A validation suite: a dataset or raw scenarios."),
+    bench: str = typer.Option(None, "--bench", help="A benchmark instead of --data: a name or a built folder."),
+    out: Path = typer.Option(None, "--out", "-o", help="Output folder [default: RUN/sweep]."),
+    samples: int = typer.Option(16, "--samples", min=1, help="Scenes per plan (the paper's Table III: multiple)."),
+    select: str = typer.Option(
+        None, "--select", help="Plan selection: pdm, medoid or learned [default: learned with --evaluator, else pdm]."
+    ),
+    evaluator: str = typer.Option(None, "--evaluator", help="The scene evaluator of select=learned (a reward run)."),
+    limit: int = typer.Option(None, "--limit", min=1, help="Evaluate the first K scenarios only."),
+    workers: int = typer.Option(1, "--workers", "-j", min=1, help="Evaluation processes (1: inline)."),
+    seed: int = typer.Option(0, "--seed", help="The planner's noise seed."),
+) -> None:
+    """Table III: a fine-tuning run's checkpoints at the given DDPO steps, each evaluated closed loop on a suite
+    (nuPlan CLS-NR, as `gendrive eval`), score / collision / progress against the step in OUT/table3.json.
+    Finished evaluations are reused on a rerun. Fine-tune with --ckpt-every dividing the steps and
+    --keep-checkpoints 0 so that the checkpoints are kept.
+
+    Examples:
+
+        gendrive train ddpo-sweep runs/ddpo --steps 500,1000,1500,2000 --bench sumo-300 --evaluator runs/reward
+        --limit 60 -j 2
+
+        gendrive train ddpo-sweep runs/ddpo-pdm --steps 0,100,200 --data runs/val-suite --samples 1
+    """
+    from rich.console import Console
+
+    from gendrive.cli.eval import bench_folder
+    from gendrive.data import ReadError
+    from gendrive.sim.checkpoint_eval import ClosedLoopValidator, sweep_checkpoints
+
+    if (data is None) == (bench is None):
+        raise typer.BadParameter("give either --data or --bench", param_hint="--data / --bench")
+    try:
+        wanted = [int(s) for s in steps.split(",") if s.strip()]
+    except ValueError as exc:
+        raise typer.BadParameter(f"not a comma-separated list of steps: {steps!r}", param_hint="--steps") from exc
+    suite = bench_folder(bench, workers) if bench is not None else data
+    rule = select or ("learned" if evaluator else "pdm")
+    validator = ClosedLoopValidator(
+        str(suite), samples, rule, workers, limit, seed, evaluator=evaluator, bench=bench is not None
+    )
+    console = Console()
+
+    def show(row: dict) -> None:
+        state = "reused" if row["reused"] else "evaluated"
+        figures = ", ".join(f"{k} {row[k]:.4f}" for k in ("score", "collision", "progress") if row[k] is not None)
+        console.print(f"step {row['step']}: {figures} ({row['scenarios_scored']} scenarios, {state})")
+
+    try:
+        result = sweep_checkpoints(run, wanted, validator, out or run / "sweep", on_step=show)
+    except (ValueError, RuntimeError) as exc:  # ReadError included
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(code=2 if isinstance(exc, ReadError) else 1) from exc
+    console.print(f"best step {result['best_step']}; wrote {(out or run / 'sweep') / 'table3.json'}")
 
 
 @app.command("reward")
