@@ -1,4 +1,4 @@
-"""Shared fixtures: the real-data folder (skipped with a reason when absent)."""
+"""Shared fixtures: the real-data folder (skipped with a reason when absent) and a real local Ray cluster."""
 
 from __future__ import annotations
 
@@ -20,3 +20,13 @@ def shared_data(subfolder: str = "") -> Path:
 @pytest.fixture
 def data_root() -> Path:
     return shared_data()
+
+
+@pytest.fixture(scope="session")
+def ray_cluster():
+    """A real one-node Ray cluster (2 CPUs, no dashboard) started with `ray start` for the session; yields the
+    running `LocalRayHead` (`.address` for `--ray`) and ends its processes, and only them, afterwards."""
+    from gendrive.sim.ray_head import LocalRayHead
+
+    with LocalRayHead(num_cpus=2) as head:
+        yield head

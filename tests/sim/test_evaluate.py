@@ -1,7 +1,6 @@
 import csv
 import json
 import sys
-import types
 
 import pytest
 from typer.testing import CliRunner
@@ -78,30 +77,6 @@ def test_process_pool_returns_every_result():
     results = dict(ProcessPool(2).map_unordered(abs, iter(range(0, -7, -1))))  # a builtin: light worker start-up
     assert results == {i: i for i in range(7)}
     assert dict(InProcess().map_unordered(square, range(3))) == {0: 0, 1: 1, 2: 4}
-
-
-def test_ray_dispatch_through_a_fake_ray(monkeypatch):
-    fake = types.SimpleNamespace(initialized=False)
-
-    class Ref:
-        def __init__(self, value):
-            self.value = value
-
-    class Remote:
-        def __init__(self, fn):
-            self.fn = fn
-
-        def remote(self, item):
-            return Ref(self.fn(item))
-
-    fake.is_initialized = lambda: fake.initialized
-    fake.init = lambda address: setattr(fake, "initialized", address)
-    fake.remote = Remote
-    fake.wait = lambda refs, num_returns: (refs[:num_returns], refs[num_returns:])
-    fake.get = lambda ref: ref.value
-    monkeypatch.setitem(sys.modules, "ray", fake)
-    results = dict(RayCluster("ray://head:10001", max_in_flight=2).map_unordered(square, range(5)))
-    assert results == {i: i * i for i in range(5)} and fake.initialized == "ray://head:10001"
 
 
 def test_missing_ray_is_a_clear_error(monkeypatch):

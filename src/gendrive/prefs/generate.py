@@ -192,7 +192,7 @@ def generate_worker(task: GenerateTask) -> dict[str, Any]:
         sample = _CACHES[(task.cache, task.split)].read([task.index])
         device = next(model.parameters()).device
         batch = {k: torch.from_numpy(v).to(device) for k, v in sample.items()}
-        goals = torch.as_tensor(task.goals, dtype=torch.float32)
+        goals = torch.tensor(task.goals, dtype=torch.float32)  # a copy: Ray hands over read-only arrays
         g = task.guidance
         generator = plan_generator(task.seed, task.scenario_id, task.step)
         scenes = guided_generate(model, batch, goals, generator, g.scale, g.iterations, g.steps)
@@ -324,10 +324,10 @@ def run_generate(
                 index=i,
                 scenario_id=info["scenario_id"][i],
                 step=int(info["step"][i]),
-                file=str(store.scene_file(keys[i])),
-                cache=str(config.cache),
+                file=str(store.scene_file(keys[i]).resolve()),  # absolute: a Ray worker runs in another folder
+                cache=str(Path(config.cache).resolve()),
                 split=config.split,
-                checkpoint=str(checkpoint),
+                checkpoint=str(checkpoint.resolve()),
                 goals=anchors.goals,
                 guidance=config.guidance,
                 seed=config.seed,

@@ -93,7 +93,8 @@ def scene_tasks(
     """Tasks of `scenes`, read from the store as the dispatcher asks for them (scenario bytes are not all held)."""
     for scene in scenes:
         payload = store.scenario_payload(scene.scenario_id)
-        yield SceneTask(str(store.root), scene, payload, store.feature_config, inputs(scene))
+        # the root absolute: a Ray worker runs in the cluster's folder, not in this process's
+        yield SceneTask(str(store.root.resolve()), scene, payload, store.feature_config, inputs(scene))
 
 
 def run_tasks(

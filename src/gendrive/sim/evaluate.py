@@ -1,4 +1,5 @@
-"""`evaluate`: closed-loop evaluation of a planner over every scenario of a dataset, nuPlan's CLS-NR scores.
+"""`evaluate`: closed-loop evaluation of a planner over every scenario of a dataset, nuPlan's CLS-NR scores (CLS-R
+with reactive agents, `agents="idm"`).
 
 Writes into the output folder:
 
@@ -6,7 +7,8 @@ Writes into the output folder:
 * `scenarios.csv`: one row per scenario (every metric score, the CLS-NR score, timings) and one per failure, with
   its error, and one per scene with no future to simulate (history-only test-split files, `skipped`); nothing is
   dropped: given = scored + errored + skipped;
-* `summary.json`: planner, config, counts, mean score, the paper's Table I columns (collision, progress), the mean
+* `summary.json`: planner, config, the agents and the aggregation they make (`agents`, `aggregation`: CLS-NR for
+  log replay, CLS-R for IDM agents), counts, mean score, the paper's Table I columns (collision, progress), the mean
   of every metric, bootstrap 95 % intervals of score, collision and progress (`ci`), the same figures per scenario
   type (`by_type`) and per source (`by_source`) with their counts (`gendrive.sim.results`), and timings.
 
@@ -36,7 +38,7 @@ from gendrive.planning import get_planner, planner_factory
 from gendrive.planning.base import Planner
 from gendrive.sim.bench import Benchmark, load_benchmark
 from gendrive.sim.dispatch import make_dispatcher
-from gendrive.sim.metrics import CLS_METRICS, MetricContext, run_metrics, scenario_score, summarize
+from gendrive.sim.metrics import AGGREGATIONS, CLS_METRICS, MetricContext, run_metrics, scenario_score, summarize
 from gendrive.sim.results import TAG_SEPARATOR, is_scored, uncertainty_summary, write_rows
 from gendrive.sim.simulator import NO_FUTURE, SimulationConfig, Simulator, has_future
 from gendrive.sim.stats import BootstrapConfig
@@ -57,6 +59,7 @@ class EvalConfig:
         options: more planner options, `key=value` strings (values parsed as JSON, else kept as strings).
         replan_hz: planner calls per second (1 as in the paper; 10 replans every step).
         tracker: `ilqr` (the paper's) or `lqr`.
+        agents: the other agents replay the log (`log`, CLS-NR) or are reactive IDM agents (`idm`, CLS-R).
         workers: local processes.
         ray_address: a Ray cluster to use instead of local processes.
         limit: evaluate only the first `limit` scenarios.
@@ -74,6 +77,7 @@ class EvalConfig:
     options: tuple[str, ...] = ()
     replan_hz: float = 1.0
     tracker: str = "ilqr"
+    agents: str = "log"
     workers: int = 1
     ray_address: str | None = None
     limit: int | None = None
@@ -85,7 +89,7 @@ class EvalConfig:
     def simulation(self) -> SimulationConfig:
         if self.replan_hz <= 0:
             raise ValueError(f"replan_hz must be positive, got {self.replan_hz}")
-        return SimulationConfig(replan_interval_s=1.0 / self.replan_hz, tracker=self.tracker)
+        return SimulationConfig(replan_interval_s=1.0 / self.replan_hz, tracker=self.tracker, agents=self.agents)
 
     def planner_options(self) -> dict[str, Any]:
         """The keyword options of the planner factory (None values are dropped by `get_planner`)."""
@@ -135,18 +139,30 @@ def cached_planner(name: str, options: dict[str, Any]) -> Planner:
     return _PLANNERS[key]
 
 
-def evaluate_scenario(task: Task) -> dict[str, Any]:
-    """Simulate and score one scenario; failures become a row with the error (never an exception)."""
+def _task_row(task: Task) -> dict[str, Any]:
+    """The columns of a task's row that name its scenario (or the input item that could not be read)."""
     if task.scenario is None:
         return {"scenario_id": "", "source": "", "path": task.source_path, "error": task.read_error}
-    scenario = task.scenario
-    row: dict[str, Any] = {
-        "scenario_id": scenario.scenario_id,
-        "source": scenario.source,
+    return {
+        "scenario_id": task.scenario.scenario_id,
+        "source": task.scenario.source,
         "path": task.source_path,
         "scenario_type": task.scenario_type,
-        "tags": TAG_SEPARATOR.join(scenario.tags),
+        "tags": TAG_SEPARATOR.join(task.scenario.tags),
     }
+
+
+def lost_row(task: Task, reason: str) -> dict[str, Any]:
+    """The row of a task whose worker died past the dispatcher's retries: an errored scenario, not a crash."""
+    return {**_task_row(task), "error": reason}
+
+
+def evaluate_scenario(task: Task) -> dict[str, Any]:
+    """Simulate and score one scenario; failures become a row with the error (never an exception)."""
+    row = _task_row(task)
+    if task.scenario is None:
+        return row
+    scenario = task.scenario
     if not has_future(scenario):  # not a failure: such scenes are reported once, as a class, with their count
         row.update(error="", skipped=NO_FUTURE)
         return row
@@ -233,7 +249,7 @@ def evaluate(
         submitted["done"] = True
 
     start = time.perf_counter()
-    for _, row in dispatcher.map_unordered(evaluate_scenario, counted()):
+    for _, row in dispatcher.map_unordered(evaluate_scenario, counted(), on_lost=lost_row):
         rows.append(row)
         if progress is not None:
             progress(len(rows), submitted["n"] if submitted["done"] else None)
@@ -249,6 +265,8 @@ def evaluate(
     summary = {
         "planner": config.planner,
         "uses_log_future": bool(getattr(factory, "uses_log_future", False)),
+        "agents": config.agents,
+        "aggregation": AGGREGATIONS[config.agents],
         "config": run_config,
         "scenarios_given": len(rows),
         "scenarios_scored": len(scored),
