@@ -15,6 +15,7 @@ from gendrive.cli import train as train_cli
 from gendrive.cli.compare import compare_command
 from gendrive.cli.demo import demo_command
 from gendrive.cli.eval import eval_command
+from gendrive.cli.table1 import table1_command
 
 app = typer.Typer(
     name="gendrive",
@@ -37,6 +38,7 @@ app.add_typer(train_cli.app, name="train")
 app.command("eval")(eval_command)
 app.add_typer(bench_cli.app, name="bench")
 app.command("compare")(compare_command)
+app.command("table1")(table1_command)
 app.command("render")(render_cli.render)
 app.command("demo")(demo_command)
 app.add_typer(prefs_cli.app, name="prefs")

@@ -60,6 +60,7 @@ class ReportInputs:
         config: the resolved configuration, shown as JSON.
         machine: platform facts (CPU count, load average, torch version, ...).
         notes: sentences under the score table (e.g. comparisons), in order.
+        tables: more HTML tables after the notes, each under a heading (e.g. intervals, paired comparisons).
     """
 
     title: str
@@ -71,6 +72,7 @@ class ReportInputs:
     config: dict[str, Any] = field(default_factory=dict)
     machine: dict[str, Any] = field(default_factory=dict)
     notes: Sequence[str] = ()
+    tables: Sequence[tuple[str, str]] = ()
 
 
 def figure_png(fig: Figure, dpi: int | None = None) -> bytes:
@@ -169,6 +171,8 @@ def report_html(inputs: ReportInputs) -> str:
     ]
     if inputs.notes:
         parts.append("<ul>" + "".join(f"<li>{html.escape(n)}</li>" for n in inputs.notes) + "</ul>")
+    for heading, table in inputs.tables:
+        parts += [f"<h2>{html.escape(heading)}</h2>", table]
     sections: dict[str, list[Figure64]] = {}
     for section, fig in inputs.figures:
         sections.setdefault(section, []).append(fig)
