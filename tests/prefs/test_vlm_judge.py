@@ -5,6 +5,7 @@ request), garbage, 500s and timeouts, the API key, and `gendrive prefs judge --j
 from __future__ import annotations
 
 import base64
+import dataclasses
 import io
 import json
 import re
@@ -274,3 +275,14 @@ def test_prefs_judge_vlm_labels_a_store_and_a_rerun_asks_nothing(tmp_path, monke
     args = ["prefs", "judge", store, "--judge", "vlm", "-o", "model=m", "-o", "base_url=http://127.0.0.1:9/v1"]
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 1 and "OPENAI_API_KEY is not set" in " ".join(result.output.split())
+
+
+def test_a_pair_that_cannot_be_drawn_is_failed_without_a_request(tmp_path):
+    scene = stopped_car_scene()
+    broken = dataclasses.replace(scene, scene_id=2, scenario=dataclasses.replace(scene.scenario, dt=0.2))
+    pairs = [pairs_of(broken, (BRAKES, HITS))[0], pairs_of(scene, (BRAKES, HITS), (HITS, BRAKES))[1]]
+    with ChatServer(careful) as server:
+        labels = make_judge("vlm", base_url=server.base_url, model="m", cache_dir=str(tmp_path), **FAST).judge(pairs)
+        assert server.count == 1
+    assert labels[0].label == "failed" and "cannot draw or describe the pair: ValueError" in labels[0].reason
+    assert labels[1].label == "B"

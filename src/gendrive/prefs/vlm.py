@@ -21,6 +21,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
+from gendrive.prefs.jobs import error_text
 from gendrive.prefs.judges import Judge, PairToJudge, register_judge
 from gendrive.prefs.pair_view import plan_waypoints, render_sample
 from gendrive.prefs.vlm_client import ChatClient, ChatError, ChatReply
@@ -128,7 +129,8 @@ class VlmJudge(Judge):
                         images[k] = render_sample(p.scene, sample, side, self.image_size)
                 bodies.append(self.request(p, images))
             except Exception as exc:
-                bodies.append(Label(p.pair.pair_id, "failed", f"vlm: cannot draw or describe the pair: {exc}"))
+                reason = f"vlm: cannot draw or describe the pair: {error_text(exc)}"
+                bodies.append(Label(p.pair.pair_id, "failed", reason))
         with ThreadPoolExecutor(self.concurrency) as pool:
             futures = [
                 None if isinstance(body, Label) else pool.submit(self._ask, p.pair.pair_id, body)

@@ -109,7 +109,9 @@ class ChatClient:
 
     def cached(self, body: dict[str, Any], attempt: int = 0) -> ChatReply | None:
         """The cached answer to this request and try, or None."""
-        key = request_key(body, attempt)
+        return self._cached(request_key(body, attempt))
+
+    def _cached(self, key: str) -> ChatReply | None:
         path = self._cache_path(key)
         try:
             entry = json.loads(path.read_text())
@@ -126,10 +128,10 @@ class ChatClient:
             ChatError: no answer after the retries (the reason: timeout, connection error, HTTP status and body,
                 or a response that is no chat completion).
         """
-        reply = self.cached(body, attempt)
+        key = request_key(body, attempt)
+        reply = self._cached(key)
         if reply is not None:
             return reply
-        key = request_key(body, attempt)
         response, latency, tries = self._post(body)
         text, usage, problem = _read_completion(response)
         reply = ChatReply(
