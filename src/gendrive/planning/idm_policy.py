@@ -71,18 +71,32 @@ def idm_acceleration(
         s* = s0 + v T + v (v - v_lead) / (2 sqrt(a b))
         dv/dt = a (1 - (v / v0)^delta - (s* / max(gap, s0))^2)
 
+    Scalars inside the rollout kernel; arrays of one shape (or broadcastable) when called from numpy code, e.g.
+    every reactive agent of a simulation step at once (`gendrive.sim.agents`). An infinite gap is free road.
+
     Args:
         v: speed [m/s]; v_target: desired speed v0 [m/s] (> 0).
         gap: bumper-to-bumper distance to the leader [m]; v_lead: the leader's speed along the path [m/s].
         min_gap, headway, accel_max, decel_max, exponent: s0 [m], T [s], a, b [m/s^2], delta.
 
     Returns:
-        acceleration [m/s^2].
+        acceleration [m/s^2] (of the arguments' shape).
     """
     s_star = min_gap + v * headway + v * (v - v_lead) / (2.0 * math.sqrt(accel_max * decel_max))
-    s_alpha = max(gap, min_gap)
+    s_alpha = np.maximum(gap, min_gap)
     accel = accel_max * (1.0 - (v / v_target) ** exponent - (s_star / s_alpha) ** 2)
-    return min(max(accel, -decel_max), accel_max)
+    return np.minimum(np.maximum(accel, -decel_max), accel_max)
+
+
+@numba.njit(cache=True)
+def idm_euler_step(s, v, accel, dt):
+    """One forward-Euler step of the IDM state (nuPlan's `solve_forward_euler_idm_policy`, the speed kept >= 0 as
+    `IDMAgent.propagate` does): s+ = s + dt v, v+ = max(0, v + dt accel). Scalars or arrays, like `idm_acceleration`.
+
+    Returns:
+        (s+, v+): progress [m] and speed [m/s].
+    """
+    return s + dt * v, np.maximum(0.0, v + dt * accel)
 
 
 @numba.njit(cache=True)
@@ -124,8 +138,7 @@ def _rollout(
             limit = limit_v[p, seg]
             v_target = max(fraction[b] * (limit if limit == limit else fallback), 0.1)  # NaN: unknown limit
             accel = idm_acceleration(v, v_target, gap, v_lead, params[0], params[1], params[2], params[3], params[4])
-            s = s + dt * v
-            v = max(0.0, v + dt * accel)
+            s, v = idm_euler_step(s, v, accel, dt)
             s_out[b, k], v_out[b, k] = s, v
 
 

@@ -48,6 +48,23 @@ class PathObstacles:
     end: np.ndarray
 
 
+def box_extent_on_path(
+    length: np.ndarray, width: np.ndarray, relative_heading: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Half extents of boxes along and across a path through their centres (module docstring; exact on straight
+    stretches): l/2 |cos r| + w/2 |sin r| and l/2 |sin r| + w/2 |cos r|.
+
+    Args:
+        length, width: box sizes [m]; relative_heading: r, box heading minus path heading [rad]; broadcastable.
+
+    Returns:
+        (along_half, across_half) [m].
+    """
+    cos, sin = np.abs(np.cos(relative_heading)), np.abs(np.sin(relative_heading))
+    half_l, half_w = length / 2, width / 2
+    return half_l * cos + half_w * sin, half_l * sin + half_w * cos
+
+
 def red_light_stops(base: Path, lights: TrafficLights, step: int, passed: float) -> np.ndarray:
     """(R,) arc lengths on `base` where the ego must stop for lanes of the path that are red at `step`.
 
@@ -97,10 +114,7 @@ def path_obstacles(
     s_base, d = base.project(np.stack([forecast.x, forecast.y], axis=-1))  # (A, K + 1)
     path_heading = base.heading_at(s_base)
     rel = forecast.heading[:, None] - path_heading
-    cos, sin = np.abs(np.cos(rel)), np.abs(np.sin(rel))
-    half_l, half_w = forecast.length[:, None] / 2, forecast.width[:, None] / 2
-    along_half = half_l * cos + half_w * sin
-    across_half = half_l * sin + half_w * cos
+    along_half, across_half = box_extent_on_path(forecast.length[:, None], forecast.width[:, None], rel)
     speed = forecast.vx[:, None] * np.cos(path_heading) + forecast.vy[:, None] * np.sin(path_heading)
     offsets = np.array([p.offset - base.offset for p in paths])[:, None, None]
     # arc lengths on each shifted path through the shared vertices
