@@ -1,4 +1,4 @@
-"""`gendrive eval`: closed-loop evaluation of a planner with nuPlan's CLS-NR metrics."""
+"""`gendrive eval`: closed-loop evaluation of a planner with nuPlan's CLS-NR (reactive agents: CLS-R) metrics."""
 
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ from gendrive.cli.tables import print_table, summary_table
 from gendrive.sim.bench import BENCHMARKS, SumoBenchmark, locate, read_benchmark
 from gendrive.sim.bench.manifest import MANIFEST_FILE
 from gendrive.sim.evaluate import EvalConfig, evaluate
+from gendrive.sim.simulator import AGENT_MODELS
 
 console = Console()
 
@@ -43,6 +44,12 @@ def eval_command(
     ),
     replan_hz: float = typer.Option(1.0, "--replan-hz", help="Planner calls per second (1 as in the paper)."),
     tracker: str = typer.Option("ilqr", "--tracker", help="Trajectory tracker: ilqr (the paper's) or lqr."),
+    agents: str = typer.Option(
+        "log",
+        "--agents",
+        help="The other agents: log (replay the recording: CLS-NR) or idm (vehicles are nuPlan's reactive IDM "
+        "agents: CLS-R).",
+    ),
     workers: int = typer.Option(
         None, "--workers", "-j", min=1, help="Local worker processes [default: one per core]; 1 runs inline."
     ),
@@ -55,14 +62,17 @@ def eval_command(
     ),
 ) -> None:
     """Simulate a planner closed loop on every scenario of a dataset or benchmark and score it like nuPlan
-    (CLS-NR). The table gives score, collision and progress with bootstrap 95 % intervals, overall, per scenario
-    type and per source (all in summary.json); `gendrive compare` tells two runs apart.
+    (CLS-NR; with --agents idm the vehicles react to the ego as nuPlan's IDM agents: CLS-R). The table gives
+    score, collision and progress with bootstrap 95 % intervals, overall, per scenario type and per source (all in
+    summary.json); `gendrive compare` tells two runs apart.
 
     Examples:
 
         gendrive eval --bench sumo-300 --planner idm -j 2 --out runs/eval/sumo-300/idm
 
         gendrive eval --bench real --planner pdm_closed -j 2 --out runs/eval/real/pdm_closed
+
+        gendrive eval --bench sumo-300 --planner pdm_closed --agents idm -j 2 --out runs/eval/sumo-300/pdm_closed-r
 
         gendrive eval --data runs/synth --planner log_replay --out runs/eval/log_replay
 
@@ -77,6 +87,8 @@ def eval_command(
     """
     if tracker not in ("ilqr", "lqr"):
         raise typer.BadParameter("choose ilqr or lqr", param_hint="--tracker")
+    if agents not in AGENT_MODELS:
+        raise typer.BadParameter(f"choose {' or '.join(AGENT_MODELS)}", param_hint="--agents")
     if ray and workers is not None:
         raise typer.BadParameter("give either --workers or --ray", param_hint="--ray")
     workers = 1 if ray else workers or os.cpu_count() or 1
@@ -92,6 +104,7 @@ def eval_command(
         options=tuple(planner_option),
         replan_hz=replan_hz,
         tracker=tracker,
+        agents=agents,
         workers=workers,
         ray_address=ray,
         limit=limit,

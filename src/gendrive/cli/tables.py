@@ -8,7 +8,7 @@ from rich import box
 from rich.console import Console
 from rich.table import Table
 
-from gendrive.sim.compare import RunComparison
+from gendrive.sim.compare import RunComparison, summary_aggregation
 from gendrive.sim.results import FIGURES
 from gendrive.sim.stats import PairedComparison
 
@@ -38,12 +38,13 @@ def _with_interval(value: float | None, interval: list[float] | None, signed: bo
 
 def summary_table(summary: dict[str, Any]) -> Table:
     """One row for all scored scenarios, then one per scenario type and (with several sources) per source:
-    count, then score, collision and progress with their bootstrap intervals."""
+    count, then score, collision and progress with their bootstrap intervals; the title names the aggregation
+    (CLS-NR, or CLS-R with reactive agents; CLS-NR for summaries written before there was a choice)."""
     bench = summary.get("config", {}).get("bench")
     level = round(100 * summary.get("bootstrap", {}).get("confidence", 0.95))
     on = f" on {bench['name']} v{bench['version']}" if bench else ""
     title = (
-        f"{summary['planner']}{on}: "
+        f"{summary['planner']}{on}, {summary_aggregation(summary)}: "
         f"{summary['scenarios_scored']} of {summary['scenarios_given']} scenarios scored, "
         f"{summary['scenarios_errored']} errored"
         + "".join(f", {n} skipped ({why})" for why, n in summary.get("scenarios_skipped", {}).items())
@@ -84,7 +85,7 @@ def comparison_table(comparison: RunComparison) -> Table:
     score (with its sign-flip p-value), collision and progress with their paired intervals (* marks p < 1 - level;
     every p-value is in the JSON)."""
     level = round(100 * comparison.bootstrap.confidence)
-    a, b = (p or "?" for p in comparison.planners)
+    a, b = (f"{p or '?'} {g}" for p, g in zip(comparison.planners, comparison.aggregations, strict=True))
     table = Table(
         title=f"B ({b}, {comparison.run_b}) - A ({a}, {comparison.run_a}): {comparison.paired} paired scenarios",
         caption=f"difference [{level} % paired bootstrap interval], p: paired sign-flip test, * significant at "

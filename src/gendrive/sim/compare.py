@@ -5,6 +5,8 @@ compared; those in one run only and those scored in one run but failed in the ot
 For the score, collision and progress, the mean difference B - A gets a paired bootstrap interval and a paired
 sign-flip test (`gendrive.sim.stats.paired_comparison`): the difference is significant at 95 % when p < 0.05.
 The same is done per scenario type (types as run A's rows give them, `gendrive.sim.results.scenario_types`).
+Runs of either aggregation compare (CLS-NR: log-replay agents, CLS-R: reactive agents, `summary.json`'s
+`aggregation`); a CLS-R run against a CLS-NR run measures what reactive agents change, which is said in a warning.
 With nine types, one of nine tests at 5 % is expected to come out significant by chance in about a third of
 comparisons of equal planners: read a single significant type with that in mind.
 """
@@ -20,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from gendrive.data.errors import ReadError
+from gendrive.sim.metrics import AGGREGATIONS
 from gendrive.sim.results import FIGURES, is_scored, read_rows, scenario_types
 from gendrive.sim.stats import BootstrapConfig, PairedComparison, paired_comparison
 
@@ -33,6 +36,7 @@ class RunComparison:
     Attributes:
         run_a, run_b: the result folders.
         planners: (planner of A, planner of B), from their summaries ("" when absent).
+        aggregations: (aggregation of A, of B): CLS-NR or CLS-R (`summary_aggregation`).
         paired: scenarios scored in both runs.
         only_a, only_b: scenario ids in one run only.
         errored_a, errored_b: scenarios of both runs that failed in A (resp. B) and are not compared.
@@ -45,6 +49,7 @@ class RunComparison:
     run_a: str
     run_b: str
     planners: tuple[str, str]
+    aggregations: tuple[str, str]
     paired: int
     only_a: list[str]
     only_b: list[str]
@@ -60,6 +65,7 @@ class RunComparison:
             "run_a": self.run_a,
             "run_b": self.run_b,
             "planners": list(self.planners),
+            "aggregations": list(self.aggregations),
             "paired": self.paired,
             "only_a": self.only_a,
             "only_b": self.only_b,
@@ -87,6 +93,11 @@ def _keyed(rows: list[dict[str, Any]], run: Path) -> dict[Key, dict[str, Any]]:
 def _summary(run: Path) -> dict[str, Any]:
     path = run / "summary.json"
     return json.loads(path.read_text()) if path.is_file() else {}
+
+
+def summary_aggregation(summary: dict[str, Any]) -> str:
+    """The aggregation a `summary.json` reports: CLS-NR or CLS-R (CLS-NR for runs older than the choice)."""
+    return str(summary.get("aggregation", AGGREGATIONS["log"]))
 
 
 def _figures(a: list[dict], b: list[dict], config: BootstrapConfig) -> dict[str, PairedComparison]:
@@ -131,6 +142,12 @@ def compare_runs(run_a: str | Path, run_b: str | Path, config: BootstrapConfig =
             f"{bench_a.get('content_hash', '')[:12]} against {bench_b.get('name', 'none')} "
             f"{bench_b.get('content_hash', '')[:12]}); only their common scenarios are compared"
         )
+    aggregations = (summary_aggregation(summary_a), summary_aggregation(summary_b))
+    if aggregations[0] != aggregations[1]:
+        warnings.append(
+            f"run A is scored {aggregations[0]} and run B {aggregations[1]}: the differences include what reactive "
+            "agents change, not only the planners"
+        )
     disagree = sum(scenario_types(a[k]) != scenario_types(b[k]) for k in paired)
     if disagree:
         warnings.append(f"{disagree} paired scenarios have other types in run B; types are taken from run A")
@@ -142,6 +159,7 @@ def compare_runs(run_a: str | Path, run_b: str | Path, config: BootstrapConfig =
         run_a=str(run_a),
         run_b=str(run_b),
         planners=(summary_a.get("planner", ""), summary_b.get("planner", "")),
+        aggregations=aggregations,
         paired=len(paired),
         only_a=sorted(k[0] for k in set(a) - set(b)),
         only_b=sorted(k[0] for k in set(b) - set(a)),

@@ -20,7 +20,8 @@ class SimulationHistory:
     """One simulated scenario.
 
     Attributes:
-        scenario: the full recording (other agents replay it).
+        scenario: the full recording; with reactive agents, their tracks from the first simulated step on are
+            the simulated ones (the ego's row stays the logged expert).
         steps: (N,) recording step of each simulated sample (the first is `scenario.current_index`).
         ego: (N,) simulated ego states, one per step.
         plans: (step, trajectory) for every planner call.

@@ -1,4 +1,6 @@
-"""Closed-loop simulation: the planner drives the ego through a recorded scene, the other agents replay the log.
+"""Closed-loop simulation: the planner drives the ego through a recorded scene among the other agents, which replay
+the log (`agents="log"`, nuPlan's non-reactive challenge) or are reactive IDM agents (`agents="idm"`, the reactive
+challenge, `gendrive.sim.agents`).
 
 Steps of the scenario's `dt` (0.1 s) run from its `current_index` to its last step. As in nuplan-devkit
 (@e9241677, `nuplan/planning/simulation/simulation.py::Simulation.propagate`, `controller/two_stage_controller.py`),
@@ -7,7 +9,9 @@ ego: the tracker (LQR or iLQR) turns the trajectory into acceleration and steeri
 bicycle model integrates them. Between replanning steps the last trajectory is held; trackers read it at the
 current time, so it is re-timed automatically. The ego starts from its logged state, built like nuPlan's
 `get_ego_state_for_lidarpc_token_from_db`: logged pose and body-frame velocity and acceleration, zero steering
-angle and yaw rate.
+angle and yaw rate. Reactive agents move after the ego from the same step's states, as the devkit's observation
+is updated after the ego controller; the planner observes them as simulated, and the history's scenario holds them
+(the metrics score against what they did).
 """
 
 from __future__ import annotations
@@ -22,9 +26,12 @@ from gendrive.control.state import EgoState, stack_states
 from gendrive.control.trajectory import Trajectory
 from gendrive.data.scenario import AgentTracks, Scenario
 from gendrive.planning.base import MIN_PLAN_HORIZON_S, Planner, PlannerInput
+from gendrive.sim.agents import IDMAgents
 from gendrive.sim.history import SimulationHistory
 
 NO_FUTURE = "no future to simulate"  # why a history-only scene (e.g. a test-split file) cannot be simulated
+#: how the other agents move: their log, or reactive IDM agents
+AGENT_MODELS = ("log", "idm")
 
 
 def has_future(scenario: Scenario) -> bool:
@@ -44,11 +51,17 @@ class SimulationConfig:
         replan_interval_s: time between planner calls [s]: 1.0 is the paper's 1 Hz, 0.1 replans every step.
         tracker: `lqr` or `ilqr` (the paper's).
         vehicle: the simulated ego's geometry (nuPlan's Pacifica).
+        agents: `log` (the other agents replay the recording) or `idm` (vehicles are reactive IDM agents).
     """
 
     replan_interval_s: float = 1.0
     tracker: str = "ilqr"
     vehicle: VehicleParameters = field(default_factory=pacifica)
+    agents: str = "log"
+
+    def __post_init__(self) -> None:
+        if self.agents not in AGENT_MODELS:
+            raise ValueError(f"agents must be one of {', '.join(AGENT_MODELS)}, got {self.agents!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -117,12 +130,14 @@ class Simulator:
         tracker = get_tracker(cfg.tracker)
         ego = initial_ego_state(scenario, cfg.vehicle)
         planner.initialize(scenario if planner.uses_log_future else observe(scenario, start, stack_states([ego])))
+        agents = IDMAgents(scenario) if cfg.agents == "idm" else None
         states, plans, plan_times = [ego], [], []
         trajectory: Trajectory | None = None
         for step in range(start, end + 1):
             if (step - start) % every == 0:
                 past = stack_states(states)
-                planner_input = PlannerInput(observe(scenario, step, past), ego, past, step, step * dt)
+                scene = scenario if agents is None else replace(scenario, agents=agents.tracks())
+                planner_input = PlannerInput(observe(scene, step, past), ego, past, step, step * dt)
                 t0 = time.perf_counter()
                 trajectory = planner.plan(planner_input)
                 plan_times.append(time.perf_counter() - t0)
@@ -131,11 +146,13 @@ class Simulator:
             if step == end:
                 break
             accel, steering_rate = tracker.track(ego, trajectory)
+            if agents is not None:
+                agents.step(step, ego)
             ego = self.bicycle.propagate(ego, accel, steering_rate, dt)
             ego = replace(ego, time_s=(step + 1) * dt)
             states.append(ego)
         return SimulationHistory(
-            scenario=scenario,
+            scenario=scenario if agents is None else replace(scenario, agents=agents.tracks()),
             steps=np.arange(start, end + 1),
             ego=stack_states(states),
             plans=plans,

@@ -1,4 +1,4 @@
-"""nuPlan's closed-loop metrics (CLS-NR), one module per family, registered by name; `aggregate` scores them."""
+"""nuPlan's closed-loop metrics (CLS-NR, CLS-R), one module per family, registered by name; `aggregate` scores them."""
 
 from gendrive.data.map_index import MapError, MapIndex
 from gendrive.sim.metrics import (  # noqa: F401  (register the metrics)
@@ -10,7 +10,7 @@ from gendrive.sim.metrics import (  # noqa: F401  (register the metrics)
     speed_limit,
     ttc,
 )
-from gendrive.sim.metrics.aggregate import CLS_METRICS, TABLE_COLUMNS, scenario_score, summarize
+from gendrive.sim.metrics.aggregate import AGGREGATIONS, CLS_METRICS, TABLE_COLUMNS, scenario_score, summarize
 from gendrive.sim.metrics.base import (
     Metric,
     MetricContext,
@@ -22,6 +22,7 @@ from gendrive.sim.metrics.base import (
 )
 
 __all__ = [
+    "AGGREGATIONS",
     "CLS_METRICS",
     "TABLE_COLUMNS",
     "MapError",

@@ -1,10 +1,13 @@
-"""nuPlan's closed-loop score (CLS-NR) from the metric scores, and the paper's Table I columns.
+"""nuPlan's closed-loop scores (CLS-NR, CLS-R) from the metric scores, and the paper's Table I columns.
 
 From nuplan-devkit @e9241677, `nuplan/planning/script/config/simulation/metric_aggregator/
 closed_loop_nonreactive_agents_weighted_average.yaml` and `nuplan/planning/metrics/aggregator/
 weighted_average_metric_aggregator.py` (`_compute_scenario_score`): a scenario's score is the product of the
 multiplier metrics times the weighted mean of the others (weights 5, 5, 4, 2); the benchmark score is the mean of
-the scenario scores over all scenarios.
+the scenario scores over all scenarios. The reactive challenge (CLS-R, agents driven by the IDM,
+`gendrive.sim.agents`) aggregates the same metrics with the same weights (`closed_loop_reactive_agents_weighted_
+average.yaml`, and `common/simulation_metric/simulation_closed_loop_reactive_agents.yaml` lists the same metrics as
+the non-reactive file): only the agents the metrics score against differ.
 
 Table I of the paper (Score, Collision, Progress) reports, over the scenarios, the mean scenario score, the mean
 `no_ego_at_fault_collisions` score and the mean `ego_progress_along_expert_route` score (its progress ratio), which
@@ -30,12 +33,14 @@ WEIGHTED_METRICS = {
     "ego_is_comfortable": 2.0,
 }
 CLS_METRICS = MULTIPLIER_METRICS + tuple(WEIGHTED_METRICS)
+#: how the other agents move (`SimulationConfig.agents`) -> the name of the aggregation over such runs
+AGGREGATIONS = {"log": "CLS-NR", "idm": "CLS-R"}
 #: paper column -> nuPlan metric whose mean it is
 TABLE_COLUMNS = {"collision": "no_ego_at_fault_collisions", "progress": "ego_progress_along_expert_route"}
 
 
 def scenario_score(scores: Mapping[str, float]) -> float:
-    """CLS-NR score of one scenario from its metric scores (metric name -> score in [0, 1])."""
+    """CLS-NR (or CLS-R) score of one scenario from its metric scores (metric name -> score in [0, 1])."""
     missing = [m for m in CLS_METRICS if m not in scores]
     if missing:
         raise KeyError(f"scenario score needs metrics {missing}")
