@@ -1,17 +1,19 @@
 """`LocalRayHead`: a throwaway one-node Ray cluster on this machine, started with Ray's own CLI, for trying
 `--ray`, for the tests of the Ray path and for its benchmark.
 
-`ray start --head --block` runs in a new session with its own authentication token (Ray 2.6x refuses to start
-without one; the token file is made here and named by `RAY_AUTH_TOKEN_PATH`, so the user's `~/.ray/auth_token` is
-left alone), its own temporary folder and free ports, and no dashboard. Ray binds its services to the machine's
+`ray start --head --block` runs in a new session with an authentication token made here (Ray 2.6x refuses to start
+without one; the file is named by `RAY_AUTH_TOKEN_PATH`, so the user's `~/.ray/auth_token` is left alone; one token
+per process, as Ray's driver reads its token once per process), its own temporary folder and free ports, and no
+dashboard. Ray binds its services to the machine's
 address even when told 127.0.0.1 (`services.resolve_ip_for_localhost`); the ports are free ones, not the defaults,
 so it does not collide with another cluster. `stop()` ends this cluster's processes (those of the head's session
-and those that carry its token's path in their environment) and no others: `ray stop` ends every Ray process of
+and those that carry its marker variable in their environment) and no others: `ray stop` ends every Ray process of
 the machine.
 """
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import os
 import secrets
@@ -26,6 +28,23 @@ from pathlib import Path
 
 #: where Ray writes the address of the cluster it started, inside its temporary folder
 ADDRESS_FILE = "ray_current_cluster"
+#: set to the head's folder in the environment of its processes (workers included), to tell them from others
+MARKER = "GENDRIVE_RAY_HEAD"
+
+_TOKEN: list[Path] = []  # this process's token file, made once
+
+
+def process_token() -> Path:
+    """The token file of the heads this process starts (made on first use, removed at exit): Ray's driver loads
+    its token once per process, so a second head with another token could not be joined."""
+    if not _TOKEN:
+        folder = Path(tempfile.mkdtemp(prefix="gd-ray-token-", dir="/tmp"))
+        atexit.register(shutil.rmtree, folder, True)
+        token = folder / "auth_token"
+        token.write_text(secrets.token_hex(32))
+        token.chmod(0o600)
+        _TOKEN.append(token)
+    return _TOKEN[0]
 
 
 def _free_port() -> int:
@@ -64,10 +83,7 @@ class LocalRayHead:
     def start(self) -> LocalRayHead:
         """Start the head and wait until it has written its address; raise `RuntimeError` with its log if it
         exits or takes longer than `timeout_s`."""
-        token = self.folder / "auth_token"
-        token.write_text(secrets.token_hex(32))
-        token.chmod(0o600)
-        self.env = {"RAY_AUTH_TOKEN_PATH": str(token)}
+        self.env = {"RAY_AUTH_TOKEN_PATH": str(process_token())}
         temp = self.folder / "t"
         command = [
             ray_executable(),
@@ -85,9 +101,8 @@ class LocalRayHead:
             f"--temp-dir={temp}",
         ]
         log = (self.folder / "head.log").open("w")
-        self._process = subprocess.Popen(
-            command, env={**os.environ, **self.env}, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
-        )
+        env = {**os.environ, **self.env, MARKER: str(self.folder)}
+        self._process = subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
         self._session = self._process.pid
         deadline = time.monotonic() + self.timeout_s
         while not (temp / ADDRESS_FILE).exists():
@@ -118,6 +133,9 @@ class LocalRayHead:
                 time.sleep(0.2)
             self._signal(signal.SIGKILL)
             self._process.wait()
+            deadline = time.monotonic() + grace_s
+            while self.processes() and time.monotonic() < deadline:  # killed ones take a moment to go
+                time.sleep(0.1)
             self._process = None
         for key, value in self._saved_env.items():
             if value is None:
@@ -129,8 +147,8 @@ class LocalRayHead:
 
     def processes(self) -> list[int]:
         """The live processes of this cluster, this one excepted: the head's session (its daemons and agents) and
-        the workers, which Ray puts in process groups of their own but which inherit the token's path."""
-        marker = f"RAY_AUTH_TOKEN_PATH={self.env.get('RAY_AUTH_TOKEN_PATH')}".encode()
+        the workers, which Ray puts in process groups of their own but which inherit `MARKER`."""
+        marker = f"{MARKER}={self.folder}".encode()
         found = []
         for name in os.listdir("/proc"):
             if not name.isdigit() or int(name) == os.getpid():
