@@ -51,6 +51,7 @@ from gendrive.sim.agents.paths import logged_paths
 
 #: a lane's centre point this close to an agent's path puts the lane on it (signals of the lane apply) [m]
 LANE_ON_PATH_TOLERANCE = 1.5
+_STATE_FIELDS = ("x", "y", "heading", "vx", "vy")
 #: an agent whose log has ended leaves once this close to its last logged position [m]
 LEAVE_TOLERANCE = 0.5
 #: the nearest lane centreline within this distance gives an agent's speed limit [m]
@@ -107,8 +108,6 @@ class IDMAgents:
         idm = cfg.idm
         tracks, start, self.dt = scenario.agents, scenario.current_index, scenario.dt
         self._tracks = tracks
-        self._arrays = {n: getattr(tracks, n).astype(np.float64) for n in ("x", "y", "heading", "vx", "vy")}
-        self._arrays["valid"] = tracks.valid.copy()
         future = tracks.valid[:, start:]
         reactive = np.isin(tracks.types, cfg.reactive_types) & future.any(axis=1)
         reactive[scenario.ego_index] = False
@@ -138,24 +137,27 @@ class IDMAgents:
         self.speed = self.entry_speed.copy()
         self.gone = np.zeros(num_p, bool)
         self.active = self.entry == start
-        for name, values in self._arrays.items():  # the IDM agents' future is simulated, not read from the log
-            values[self.rows, start + 1 :] = False if name == "valid" else 0.0
+        # the IDM agents' states (x, y, heading, vx, vy) over the recording: the log up to the start, then simulated
+        logged = np.stack([getattr(tracks, n)[self.rows].astype(np.float64) for n in _STATE_FIELDS])  # (5, P, T)
+        self._states, self._valid = logged.copy(), tracks.valid[self.rows].copy()
+        self._states[:, :, start + 1 :] = 0.0
+        self._valid[:, start + 1 :] = False
         # obstacles: rows x, y, heading, length, width, vx, vy over (P IDM agents, Q open-loop agents, the ego);
         # the open-loop ones replay the log (invalid: infinitely far)
-        a = self._arrays
         far = ~tracks.valid[open_loop]
         self._open_loop = np.stack(
             [
-                np.where(far, np.inf, a["x"][open_loop]),
-                np.where(far, np.inf, a["y"][open_loop]),
-                a["heading"][open_loop],
+                np.where(far, np.inf, tracks.x[open_loop]),
+                np.where(far, np.inf, tracks.y[open_loop]),
+                tracks.heading[open_loop],
                 np.broadcast_to(tracks.length[open_loop, None], far.shape),
                 np.broadcast_to(tracks.width[open_loop, None], far.shape),
-                a["vx"][open_loop],
-                a["vy"][open_loop],
+                tracks.vx[open_loop],
+                tracks.vy[open_loop],
             ]
         )  # (7, Q, T)
         self._obstacles = np.zeros((7, num_p + len(open_loop) + 1))
+        self._obstacles[4, :num_p] = self.width
         self._not_self = np.ones((num_p, self._obstacles.shape[1]), bool)  # (P, O) an agent is not its own leader
         self._not_self[np.arange(num_p), np.arange(num_p)] = False
         self._all = np.arange(num_p)
@@ -163,8 +165,14 @@ class IDMAgents:
 
     def tracks(self) -> AgentTracks:
         """The recording with the IDM agents as simulated so far (steps after the current one: not yet valid)."""
-        fields = {n: getattr(self._tracks, n) for n in ("ids", "types", "length", "width", "height")}
-        return AgentTracks(**fields, **self._arrays)
+        log = self._tracks
+        fields = {n: getattr(log, n) for n in ("ids", "types", "length", "width", "height")}
+        for k, name in enumerate(_STATE_FIELDS):
+            fields[name] = getattr(log, name).astype(np.float64)
+            fields[name][self.rows] = self._states[k]
+        fields["valid"] = log.valid.copy()
+        fields["valid"][self.rows] = self._valid
+        return AgentTracks(**fields)
 
     def step(self, step: int, ego: EgoState) -> None:
         """Move the agents from `step` to `step + 1`, reacting to the ego state `ego` at `step`."""
@@ -183,13 +191,9 @@ class IDMAgents:
         far = np.hypot(x - ego_xy[0], y - ego_xy[1]) > self.config.radius
         self.gone |= (on | entering) & (left | far)
         self.active = on = (on | entering) & ~self.gone
-        a = self._arrays
-        a["valid"][self.rows, nxt] = on
-        a["x"][self.rows, nxt] = np.where(on, x, 0.0)
-        a["y"][self.rows, nxt] = np.where(on, y, 0.0)
-        a["heading"][self.rows, nxt] = np.where(on, heading, 0.0)
-        a["vx"][self.rows, nxt] = np.where(on, self.speed * np.cos(heading), 0.0)
-        a["vy"][self.rows, nxt] = np.where(on, self.speed * np.sin(heading), 0.0)
+        state = np.stack([x, y, heading, self.speed * np.cos(heading), self.speed * np.sin(heading)])
+        self._states[:, :, nxt] = np.where(on, state, 0.0)
+        self._valid[:, nxt] = on
 
     def _leaders(self, step: int, ego_xy: tuple[float, float], ego: EgoState) -> tuple[np.ndarray, np.ndarray]:
         """(P,) bumper gap [m] and speed along the path [m/s] of the nearest obstacle ahead of each agent (inf and 0
@@ -233,17 +237,15 @@ class IDMAgents:
     def _obstacle_boxes(self, step: int, ego_xy: tuple[float, float], ego: EgoState) -> np.ndarray:
         """(7, O) boxes at `step`: centre x, y, heading, length, width, velocity x, y; an IDM agent's box is its
         projected footprint, stretched ahead by speed x headway (inactive ones infinitely far)."""
-        a, box, num_p = self._arrays, self._obstacles, len(self.rows)
+        box, num_p, on = self._obstacles, len(self.rows), self.active
         stretch = self.speed * self.config.idm.headway_time
-        heading = a["heading"][self.rows, step]
-        on = self.active
-        box[0, :num_p] = np.where(on, a["x"][self.rows, step] + np.cos(heading) * stretch / 2, np.inf)
-        box[1, :num_p] = np.where(on, a["y"][self.rows, step] + np.sin(heading) * stretch / 2, np.inf)
+        x, y, heading, vx, vy = self._states[:, :, step]
+        box[0, :num_p] = np.where(on, x + np.cos(heading) * stretch / 2, np.inf)
+        box[1, :num_p] = np.where(on, y + np.sin(heading) * stretch / 2, np.inf)
         box[2, :num_p] = heading
         box[3, :num_p] = self.length + stretch
-        box[4, :num_p] = self.width
-        box[5, :num_p] = a["vx"][self.rows, step]
-        box[6, :num_p] = a["vy"][self.rows, step]
+        box[5, :num_p] = vx
+        box[6, :num_p] = vy
         box[:, num_p:-1] = self._open_loop[:, :, step]
         h, vx, vy = float(ego.heading), float(ego.vx), float(ego.vy)
         c, s = np.cos(h), np.sin(h)

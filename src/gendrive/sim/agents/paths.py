@@ -43,7 +43,7 @@ class AgentPaths:
     length: np.ndarray
     spacing: float
 
-    @property
+    @cached_property
     def num_vertices(self) -> int:
         return self.x.shape[1]
 
@@ -122,12 +122,8 @@ class AgentPaths:
         rel = (z - z0) * np.conj(u)  # along * |u| + i lateral * |u|
         u_len = np.maximum(np.abs(u), 1e-12)
         t = np.minimum(np.maximum(rel.real / u_len**2, 0.0), 1.0)
-        side = np.argmin(np.abs(z - z0 - t * u), axis=0)[None]  # the nearer segment
-
-        def pick(values: np.ndarray) -> np.ndarray:
-            return np.take_along_axis(values, side, axis=0)[0]
-
-        return (pick(a) + pick(t)) * self.spacing, pick(rel.imag / u_len), np.angle(pick(u))
+        pick = np.argmin(np.abs(z - z0 - t * u), axis=0), np.arange(len(z))  # the nearer segment
+        return (a[pick] + t[pick]) * self.spacing, (rel.imag / u_len)[pick], np.angle(u[pick])
 
     def nearest_logged_vertex(self, points: np.ndarray, max_distance: float) -> tuple[np.ndarray, np.ndarray]:
         """Distance from points (R, 2) to the nearest vertex of each path's logged part, and its arc length, for
