@@ -18,14 +18,12 @@ import argparse
 import contextlib
 import json
 import os
-import platform
 import resource
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from gendrive.data import ReadError, discover
 from gendrive.data.convert import convert
@@ -36,19 +34,9 @@ from gendrive.features.cache import CONFIGS, CacheOptions, build_cache
 from gendrive.features.codec import polyline_unit
 from gendrive.features.dataset import CachedSamples
 from gendrive.geometry import wrap_angle
+from machine_facts import machine
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def machine() -> dict:
-    return {
-        "platform": platform.platform(),
-        "python": platform.python_version(),
-        "cpu_count": os.cpu_count(),
-        "torch": torch.__version__,
-        "numpy": np.__version__,
-        "load_average_1_5_15": list(os.getloadavg()),
-    }
 
 
 def cpu_seconds() -> float:

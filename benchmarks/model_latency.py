@@ -24,7 +24,6 @@ import json
 import os
 import platform
 import statistics
-import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -39,6 +38,7 @@ from gendrive.models import DiffusionSchedule, GenDrive, ModelConfig, Unicycle, 
 from gendrive.models.generator import autocast_for
 from gendrive.models.layers import MLP
 from gendrive.testing import random_batch
+from machine_facts import cpu_facts
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -200,23 +200,6 @@ def flops_of(fn: Callable[[], object]) -> int:
     with counter:
         fn()
     return counter.get_total_flops()
-
-
-def cpu_facts() -> dict:
-    """`lscpu`'s model name and flags, and those that decide bf16 on CPU (avx512_bf16, amx_*: none, no bf16)."""
-    try:
-        text = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
-    except (OSError, subprocess.CalledProcessError):
-        return {"model": platform.processor() or "unknown"}
-    fields = dict(line.split(":", 1) for line in text.splitlines() if ":" in line)
-    flags = fields.get("Flags", "").split()
-    return {
-        "model": fields.get("Model name", "").strip(),
-        "bf16_flags": [f for f in flags if f == "avx512_bf16" or f.startswith("amx")],
-        "avx512f": "avx512f" in flags,
-        "avx2": "avx2" in flags,
-        "flags": flags,
-    }
 
 
 def bench_device(device: torch.device, repeats: int, samples: list[int], compile_: bool) -> dict:

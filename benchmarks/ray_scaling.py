@@ -11,7 +11,7 @@ wall seconds of each run (the dispatch loop: reading, simulating, scoring, colle
 run, the mean in-task seconds per scenario and the seconds per scenario spent outside the tasks, Ray's added
 seconds per scenario (wall, and outside the tasks) against the local pool at the same worker count, the 2-worker
 speed-ups, whether every setting gave the same rows (timings aside), and the machine
-(`lscpu` model via `model_latency.cpu_facts`, `gendrive.demo.pipeline.machine_facts`, load before and after each
+(`machine_facts.machine`: lscpu model, cores, versions, load before and after each
 run). The machine is shared (2 cores, other jobs): the load is part of the figure.
 """
 
@@ -26,10 +26,9 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from gendrive.demo.pipeline import machine_facts
 from gendrive.sim.evaluate import EvalConfig, evaluate
 from gendrive.sim.ray_head import LocalRayHead
-from model_latency import cpu_facts
+from machine_facts import machine
 
 #: columns of scenarios.csv that hold timings
 TIMINGS = ("simulation_s", "metrics_s", "planning_s_mean")
@@ -124,7 +123,7 @@ def main() -> None:
             for kind in ("local", "ray")
         },
         "same_rows_everywhere": all(rows == outputs["local_1"] for rows in outputs.values()),
-        "machine": {**machine_facts(), "cpu_model": cpu_facts()["model"]},
+        "machine": machine(),
         "notes": "local_1 runs inline (gendrive eval -j 1), local_2 on a pool of 2 forked processes; ray_N on a "
         "one-node cluster of N CPUs on this machine, started for the run. wall_s covers the dispatch loop only. "
         "The 2 cores are shared with other jobs (see the load averages): speed-ups at 2 workers are bounded by them.",

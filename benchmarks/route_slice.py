@@ -26,37 +26,24 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from gendrive.data.shards import dataset_shards, read_shard
 from gendrive.features import SMALL, FeatureConfig, FutureFeature, MapFeature, SampleBuilder, ego_frame
 from gendrive.features.cache import CacheOptions, build_cache
 from gendrive.features.dataset import CachedSamples
+from machine_facts import machine
 
 ROOT = Path(__file__).resolve().parents[1]
 TURN = np.deg2rad(30.0)  # [rad] heading change over 5 s that makes a sample a turning one
 MISS = 3.0  # [m]
 NEAR = 30.0  # [m], a piece behind the ego this near is one it has passed, not the route winding back after turns
 STRIDE = 0.5  # [s], the demo's cache stride
-
-
-def machine() -> dict:
-    return {
-        "platform": platform.platform(),
-        "python": platform.python_version(),
-        "cpu_count": os.cpu_count(),
-        "torch": torch.__version__,
-        "numpy": np.__version__,
-        "load_average_1_5_15": list(os.getloadavg()),
-    }
 
 
 def cached(data: Path, out: Path, config: FeatureConfig) -> tuple[dict[str, np.ndarray], float]:
