@@ -33,6 +33,9 @@ devkit's free-road leader at the path's end); otherwise the path goes straight o
 the recording does leaves the simulation once the log has ended and it has reached its last logged position. All
 agents move at once from the same state (the devkit moves them one after the other, each seeing those moved
 before it), so the result does not depend on their order. Nothing here loops over agents in a step.
+
+As with the devkit's agents, nothing makes them yield by right of way: two agents whose projected footprints reach
+into each other's corridors (a left turner and the oncoming traffic) can hold each other up in a junction.
 """
 
 from __future__ import annotations
