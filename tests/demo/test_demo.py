@@ -1,7 +1,10 @@
-"""`gendrive demo` end to end with tiny settings: every stage runs for real (SUMO, cache, training, closed loop)."""
+"""`gendrive demo` end to end with tiny settings: every stage runs for real (SUMO, cache, training, closed loop,
+preference data, scene evaluator, DDPO), then again (every stage reused), then with another judge."""
 
 import json
 import re
+import sqlite3
+from contextlib import closing
 
 import numpy as np
 import pytest
@@ -10,8 +13,20 @@ from typer.testing import CliRunner
 from gendrive.cli.main import app
 from gendrive.demo.config import DemoConfig
 from gendrive.demo.pipeline import planner_runs
+from gendrive.demo.preferences import pick_views
+from gendrive.demo.table1 import table1_label
 
-TINY = ["--scenarios", "8", "--train-steps", "5", "--eval-scenarios", "2", "--samples", "2", "--cases", "1"]
+TINY = ["--scenarios", "8", "--train-steps", "60", "--eval-scenarios", "2", "--samples", "2", "--cases", "1"]
+# the evaluator and fine-tuning stages at tiny sizes: 3 scenes of 4 guided samples, 6 pairs each (every pair kept
+# past the discrepancy filter: 60 training steps leave the samples of a scene close together), 2 evaluator steps,
+# one DDPO step of 4 scenes
+TINY_EVALUATOR = ["--anchors", "4", "--pref-scenes", "3", "--pairs", "6", "--min-discrepancy", "0"]
+TINY_EVALUATOR += ["--reward-steps", "2", "--reward-batch", "4", "--pair-views", "2"]
+TINY_EVALUATOR += ["--ddpo-steps", "1", "--ddpo-scenes", "4", "--ddpo-samples-per-context", "2"]
+NEW_ROWS = ("gendrive_multi_learned", "finetuned_single", "finetuned_multi")
+#: the stages downstream of the judge
+AFTER_JUDGE = ["prefs-judge", "pair-views", "reward", "eval-gendrive_multi_learned", "ddpo"]
+AFTER_JUDGE += ["eval-finetuned_single", "eval-finetuned_multi", "report"]
 
 
 def table_row(report: str, label: str) -> list[str]:
@@ -20,37 +35,134 @@ def table_row(report: str, label: str) -> list[str]:
     return re.findall(r"<td>(.*?)</td>", rows[0])
 
 
+def timings(out):
+    return json.loads((out / "timings.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def demo_runs(tmp_path_factory):
+    """The tiny demo run three times into one folder: fresh, again, and with the pdm judge."""
+    out = tmp_path_factory.mktemp("demo") / "demo"
+    args = ["demo", "--out", str(out), *TINY, *TINY_EVALUATOR, "--val-every", "30"]
+    runs = {}
+    for name, extra in (("first", []), ("again", []), ("pdm", ["--judge", "pdm"])):
+        result = CliRunner().invoke(app, args + extra)
+        assert result.exit_code == 0, result.output
+        views = json.loads((out / "prefs" / "views" / "views.json").read_text())["views"]
+        report = (out / "report.html").read_text()
+        runs[name] = {"output": result.output, "timings": timings(out), "report": report, "views": views}
+    return out, runs
+
+
 @pytest.mark.slow
-def test_tiny_demo_writes_a_report_whose_numbers_are_the_saved_summaries(tmp_path):
-    out = tmp_path / "demo"
-    args = ["demo", "--out", str(out), *TINY, "--val-every", "3"]
-    result = CliRunner().invoke(app, args)
-    assert result.exit_code == 0, result.output
-    report = (out / "report.html").read_text()
+def test_tiny_demo_writes_a_report_whose_numbers_are_the_saved_summaries(demo_runs):
+    out, runs = demo_runs
+    report, first = runs["first"]["report"], runs["first"]["timings"]
     labels = [run.label for run in planner_runs(DemoConfig(samples=2))]
+    assert set(NEW_ROWS) <= set(labels)
     for label in labels:
         summary = json.loads((out / "eval" / label / "summary.json").read_text())
-        cells = table_row(report, label)
+        cells = table_row(runs["pdm"]["report"], label)
         assert cells[0] == f"{summary['scenarios_scored']} / {summary['scenarios_given']}" == "2 / 2"
         assert cells[1:4] == [f"{summary[k]:.3f}" for k in ("score", "collision", "progress")]
     config = json.loads((out / "eval" / "gendrive_multi" / "config.json").read_text())["eval"]
     assert config["samples"] == 2 and config["planner"] == "gendrive" and "select=pdm" in config["options"]
 
-    timings = json.loads((out / "timings.json").read_text())
-    names = [t["stage"] for t in timings["stages"]]
+    names = [t["stage"] for t in first["stages"]]
     assert names[:2] == ["synth-train", "synth-eval"] and names[-1] == "report" and "train" in names
-    assert all(t["seconds"] > 0 and not t["reused"] for t in timings["stages"])
+    assert names.index("cases") < names.index("anchors") < names.index("prefs-generate") < names.index("reward")
+    assert names.index("reward") < names.index("ddpo") < names.index("eval-finetuned_single")
+    assert all(t["seconds"] > 0 and not t["reused"] for t in first["stages"])
     assert all(f">{name}<" in report for name in names[:-1])  # the stage list with its timings
+    assert all(f"] {name}" in runs["first"]["output"] for name in names)  # each stage announced as it runs
 
     rows = [json.loads(line) for line in (out / "train" / "metrics.jsonl").read_text().splitlines()]
-    assert [r["step"] for r in rows if "val/ego_ade" in r] == [3, 5]  # validated every 3 steps and at the end
-    assert report.count("data:image/png;base64,") == 1 + len(list((out / "cases").glob("*.npz"))) >= 2
+    assert [r["step"] for r in rows if "val/ego_ade" in r] == [30, 60]  # validated every 30 steps and at the end
+    cases = len(list((out / "cases").glob("*.npz")))
+    assert report.count("data:image/png;base64,") == 1 + cases + 2 * len(runs["first"]["views"]) >= 4
 
-    again = CliRunner().invoke(app, args)
-    assert again.exit_code == 0, again.output
-    rerun = json.loads((out / "timings.json").read_text())["stages"]
+    rerun = runs["again"]["timings"]["stages"]
     assert all(t["reused"] for t in rerun[:-1]) and not rerun[-1]["reused"]
-    assert np.allclose([t["seconds"] for t in rerun[:-1]], [t["seconds"] for t in timings["stages"][:-1]])
+    assert np.allclose([t["seconds"] for t in rerun[:-1]], [t["seconds"] for t in first["stages"][:-1]])
+
+
+@pytest.mark.slow
+def test_the_evaluator_and_fine_tuning_stages_add_their_rows_and_judged_pictures(demo_runs):
+    out, runs = demo_runs
+    report = runs["first"]["report"]
+    learned = json.loads((out / "eval" / "gendrive_multi_learned" / "config.json").read_text())["eval"]
+    assert learned["samples"] == 2 and "select=learned" in learned["options"]
+    assert f"evaluator={out / 'reward'}" in learned["options"] and learned["checkpoint"] == str(out / "train")
+    tuned = json.loads((out / "eval" / "finetuned_multi" / "config.json").read_text())["eval"]
+    assert tuned["checkpoint"] == str(out / "ddpo") and f"evaluator={out / 'reward'}" in tuned["options"]
+    single = json.loads((out / "eval" / "finetuned_single" / "config.json").read_text())["eval"]
+    assert single["checkpoint"] == str(out / "ddpo") and single["samples"] == 1
+
+    ddpo = json.loads((out / "ddpo" / "config.json").read_text())["ddpo"]
+    assert (ddpo["steps"], ddpo["scenes_per_step"], ddpo["reward"]) == (1, 4, "learned")
+    assert list((out / "ddpo" / "checkpoints").iterdir())
+    val = json.loads((out / "reward" / "val.json").read_text())
+    assert val["step"] == 2 and val["pairs"]["train_pairs"] > 0
+    reward = next(t for t in runs["first"]["timings"]["stages"] if t["stage"] == "reward")
+    assert reward["detail"].startswith("2 steps on ") and "rules-judged pairs" in report
+
+    views = runs["first"]["views"]
+    assert len(views) == 2 and all(v["judge"] == "rules" and v["label"] in ("A", "B", "tie") for v in views)
+    verdicts = {"A": "A is better", "B": "B is better", "tie": "A and B are equally good"}
+    for i, view in enumerate(views, start=1):
+        for side in "AB":
+            assert f"Pair {i}, side {side}: scene {view['scene']}" in report
+        assert f"judge rules: {verdicts[view['label']]}" in report
+    assert "Table I layout" in report and "Gen-Drive (Multiple + Learned)" in report
+    assert "Gen-Drive (Fine-tuned, Multiple)" in report and "0.851" in report  # the paper's figure next to ours
+    assert "DDPO: 1 steps of m = 4 scenes" in report and "against the paper&#x27;s 1000" in report
+
+
+@pytest.mark.slow
+def test_changing_the_judge_reruns_only_the_stages_downstream_of_it(demo_runs):
+    out, runs = demo_runs
+    stages = runs["pdm"]["timings"]["stages"]
+    rerun = [t["stage"] for t in stages if not t["reused"]]
+    assert rerun == AFTER_JUDGE
+    first = {t["stage"]: t for t in runs["first"]["timings"]["stages"]}
+    for t in stages:
+        if t["reused"]:
+            assert t["seconds"] == first[t["stage"]]["seconds"]
+    with closing(sqlite3.connect(out / "prefs" / "judged" / "prefs.sqlite")) as db:
+        judges = {row[0] for row in db.execute("SELECT DISTINCT judge FROM labels")}
+    with closing(sqlite3.connect(out / "prefs" / "pairs" / "prefs.sqlite")) as db:
+        pairs_labels = db.execute("SELECT COUNT(*) FROM labels").fetchone()[0]
+    assert judges == {"pdm"} and pairs_labels == 0  # the judge's copy of the store; the pairs' store unlabelled
+    assert json.loads((out / "reward" / "val.json").read_text())["judge"] == "pdm"
+    assert {v["judge"] for v in runs["pdm"]["views"]} == {"pdm"}
+    assert "judge pdm:" in runs["pdm"]["report"] and "pdm-judged pairs" in runs["pdm"]["report"]
+
+
+def test_pictured_pairs_are_decided_ones_of_distinct_scenes_first_then_ties():
+    labels = [
+        {"pair_id": 1, "scene_id": 0, "label": "tie"},
+        {"pair_id": 2, "scene_id": 0, "label": "A"},
+        {"pair_id": 3, "scene_id": 0, "label": "B"},
+        {"pair_id": 4, "scene_id": 1, "label": "failed"},
+        {"pair_id": 5, "scene_id": 1, "label": "B"},
+    ]
+    assert [x["pair_id"] for x in pick_views(labels, 2)] == [2, 5]
+    assert [x["pair_id"] for x in pick_views(labels, 4)] == [2, 5, 3, 1]
+    assert pick_views(labels, 0) == []
+
+
+def test_only_the_pdm_selected_multiple_row_is_tables_multiple_pdm():
+    assert table1_label("gendrive_multi", "pdm") == "base_multi_pdm"
+    assert table1_label("gendrive_multi", "medoid") is None
+    assert table1_label("finetuned_multi", "medoid") == "finetuned_multi"
+    assert table1_label("published_single", "pdm") is None
+
+
+def test_an_unknown_judge_or_judge_option_stops_the_demo_before_any_stage(tmp_path):
+    for extra in (["--judge", "oracle"], ["--judge", "rules", "-O", "temperature=0"]):
+        result = CliRunner().invoke(app, ["demo", "--out", str(tmp_path / "out"), *extra])
+        assert result.exit_code == 1 and "error:" in result.output and "judge" in result.output
+        assert not (tmp_path / "out").exists()
 
 
 def test_demo_learning_rate_decay_and_ego_weight_reach_the_training_run(tmp_path):
@@ -64,3 +176,5 @@ def test_demo_learning_rate_decay_and_ego_weight_reach_the_training_run(tmp_path
     assert train_args(DemoPaths(tmp_path), DemoConfig(ego_loss_weight=1.0)).overrides == ()
     with pytest.raises(ValueError, match="lr_decay_every"):
         DemoConfig(lr_decay_every=0)
+    with pytest.raises(ValueError, match="ddpo_samples_per_context"):
+        DemoConfig(ddpo_scenes=30, ddpo_samples_per_context=4)

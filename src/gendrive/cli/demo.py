@@ -34,18 +34,48 @@ def demo_command(
     pretrained: str = typer.Option(
         _D.pretrained, "--pretrained", help="Published checkpoint evaluated next to the demo's model ('' for none)."
     ),
+    anchors: int = typer.Option(_D.anchors, "--anchors", min=2, help="K-means anchors = samples per preference scene."),
+    pref_split: str = typer.Option(_D.pref_split, "--pref-split", help="Cache split of the preference scenes."),
+    pref_scenes: int = typer.Option(_D.pref_scenes, "--pref-scenes", min=1, help="Preference scenes generated."),
+    pairs: int = typer.Option(_D.pairs, "--pairs", min=1, help="Pairs drawn per preference scene."),
+    min_discrepancy: float = typer.Option(
+        _D.min_discrepancy, "--min-discrepancy", min=0.0, help="Drop pairs whose plans are closer than this [m]."
+    ),
+    judge: str = typer.Option(_D.judge, "--judge", help="Judge of the pairs the filters leave: rules, pdm or vlm."),
+    judge_option: list[str] = typer.Option(
+        [], "--judge-option", "-O", help="A judge option key=value (repeatable), as `gendrive prefs judge -o`."
+    ),
+    reward_steps: int = typer.Option(_D.reward_steps, "--reward-steps", min=1, help="Scene evaluator steps."),
+    reward_batch: int = typer.Option(_D.reward_batch, "--reward-batch", min=1, help="Pairs per evaluator step."),
+    pair_views: int = typer.Option(_D.pair_views, "--pair-views", min=0, help="Judged pairs pictured in the report."),
+    ddpo_steps: int = typer.Option(_D.ddpo_steps, "--ddpo-steps", min=1, help="DDPO steps (the paper 1000)."),
+    ddpo_scenes: int = typer.Option(_D.ddpo_scenes, "--ddpo-scenes", min=2, help="m, scenes per DDPO step."),
+    ddpo_samples_per_context: int = typer.Option(
+        _D.ddpo_samples_per_context, "--ddpo-samples-per-context", min=2, help="DDPO scenes per context."
+    ),
+    ddpo_reward: str = typer.Option(
+        _D.ddpo_reward, "--reward", help="DDPO reward: learned (the demo's evaluator), pdm, rules or a reward run."
+    ),
     force: bool = typer.Option(False, "--force", help="Redo every stage instead of reusing finished ones."),
 ) -> None:
     """Run Gen-Drive end to end on a fresh machine: synthesise SUMO towns, cache samples, train the small model,
     evaluate it closed loop at 1 Hz on held-out towns next to PDM-Closed, IDM, constant velocity and log replay,
-    and write OUT/report.html (score table, training curves, BEV cases, config, stage timings; also
-    OUT/timings.json). About 12.5 minutes on 2 CPU cores with the defaults (10 of them training).
+    then train the scene evaluator on judged pairs of guided scenes ("Multiple + Learned") and fine-tune the model
+    with DDPO ("fine-tuned single" and "Multiple"), and write OUT/report.html (score table, Table I layout,
+    training curves, BEV cases, judged pairs, config, stage timings; also OUT/timings.json).
 
     Examples:
 
         gendrive demo --out runs/demo
 
+        gendrive demo --out runs/demo --judge pdm
+
+        gendrive demo --out runs/demo --judge vlm -O base_url=http://127.0.0.1:8000/v1 -O model=qwen2-vl
+        -O no_key=true
+
         gendrive demo --out /tmp/tiny --scenarios 8 --train-steps 5 --eval-scenarios 2 --samples 2 --cases 1
+        --anchors 4 --pref-scenes 2 --pairs 6 --min-discrepancy 0 --reward-steps 2 --reward-batch 4 --ddpo-steps 1
+        --ddpo-scenes 4 --ddpo-samples-per-context 2
 
         gendrive demo --out runs/demo --pretrained ""
     """
@@ -67,11 +97,25 @@ def demo_command(
         threads=threads,
         cases=cases,
         pretrained=pretrained,
+        anchors=anchors,
+        pref_split=pref_split,
+        pref_scenes=pref_scenes,
+        pairs=pairs,
+        min_discrepancy=min_discrepancy,
+        judge=judge,
+        judge_options=tuple(judge_option),
+        reward_steps=reward_steps,
+        reward_batch=reward_batch,
+        pair_views=pair_views,
+        ddpo_steps=ddpo_steps,
+        ddpo_scenes=ddpo_scenes,
+        ddpo_samples_per_context=ddpo_samples_per_context,
+        ddpo_reward=ddpo_reward,
         force=force,
     )
     command = "gendrive " + shlex.join(sys.argv[sys.argv.index("demo") :]) if "demo" in sys.argv else "gendrive demo"
     try:
         run_demo(config, command=command)
-    except DemoError as exc:
+    except (DemoError, ValueError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(code=1) from exc

@@ -1,4 +1,4 @@
-"""`DemoConfig`: every size of `gendrive demo`, chosen so that the whole demo fits 20 minutes on 2 CPU cores.
+"""`DemoConfig`: every size of `gendrive demo`, chosen so that the whole demo fits 30 minutes on 2 CPU cores.
 
 The defaults were measured and tuned on the project's 2-core machine (shared with other jobs); the measured stage
 timings of each run are written to `OUT/timings.json` and into the report.
@@ -13,6 +13,8 @@ from gendrive.models.hub import DEFAULT_PRETRAINED
 
 #: the held-out evaluation towns are synthesised from seed + this offset (their SUMO runs draw other towns)
 EVAL_SEED_OFFSET = 10_000
+#: `DemoConfig.ddpo_reward` naming the scene evaluator the demo trains
+LEARNED_REWARD = "learned"
 
 
 @dataclass(frozen=True)
@@ -48,6 +50,26 @@ class DemoConfig:
         cases: BEV pictures of this many best and this many worst Gen-Drive scenarios.
         pretrained: a published checkpoint (`gendrive.models.hub`, `--checkpoint pretrained:NAME`) evaluated next
             to the model the demo trains, single and multiple, on the same held-out scenarios; "" leaves it out.
+        anchors: K-means anchor goals over the ego end states of the cache's train split, = the guided samples
+            per preference scene (the paper's 32; `gendrive prefs generate --clusters`).
+        pref_split: the cache split the preference scenes come from (`val`: scenes of the training towns the
+            model did not train on, disjoint from the held-out evaluation towns).
+        pref_scenes: preference scenes generated (a seeded subset of `pref_split`; the paper's 5k).
+        guidance_scale, guidance_iterations: goal guidance of the preference scenes (`GuidanceConfig`).
+        pairs: P, pairs drawn per preference scene (the paper's 50).
+        min_discrepancy: pairs whose ego plans are closer than this on average are dropped [m].
+        judge: the judge of the pairs the filters leave (`rules`, `pdm` or `vlm`; `gendrive prefs judge`).
+        judge_options: its options as `key=value` (`gendrive prefs judge -o`; vlm: base_url, model, ...).
+        reward_steps: optimizer steps of the scene evaluator (`gendrive train reward --max-steps`, `small` preset).
+        reward_batch: pairs per evaluator step.
+        pair_views: judged pairs pictured in the report.
+        ddpo_steps: DDPO fine-tuning steps of the demo's model (the paper's T = 1000).
+        ddpo_scenes: m, scenes generated per DDPO step (the paper's 32).
+        ddpo_samples_per_context: scenes per context of a DDPO step (m / this contexts per step).
+        ddpo_inner: I, policy updates per DDPO step (the paper's 5).
+        ddpo_lr: the DDPO learning rate (the paper's 1e-5).
+        ddpo_reward: `learned` (the demo's scene evaluator, the paper's reward), `pdm`, `rules`, or an evaluator
+            run (`gendrive train ddpo --reward`).
         force: redo every stage instead of reusing finished ones.
     """
 
@@ -72,15 +94,41 @@ class DemoConfig:
     threads: int = 1
     cases: int = 2
     pretrained: str = DEFAULT_PRETRAINED
+    anchors: int = 32
+    pref_split: str = "val"
+    pref_scenes: int = 48
+    guidance_scale: float = 1.0
+    guidance_iterations: int = 5
+    pairs: int = 50
+    min_discrepancy: float = 1.0
+    judge: str = "rules"
+    judge_options: tuple[str, ...] = ()
+    reward_steps: int = 200
+    reward_batch: int = 32
+    pair_views: int = 4
+    ddpo_steps: int = 30
+    ddpo_scenes: int = 32
+    ddpo_samples_per_context: int = 4
+    ddpo_inner: int = 5
+    ddpo_lr: float = 1e-5
+    ddpo_reward: str = LEARNED_REWARD
     force: bool = False
 
     def __post_init__(self) -> None:
         names = ("workers", "train_scenarios", "eval_scenarios", "scenarios_per_town", "train_steps", "lr_decay_every")
+        names += ("pref_scenes", "pairs", "reward_steps", "reward_batch", "ddpo_steps", "ddpo_inner")
         for name in names:
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.samples < 2:
             raise ValueError(f"samples is the multiple-sample row's S and must be >= 2, got {self.samples}")
+        if self.anchors < 2:
+            raise ValueError(f"anchors are the samples per preference scene and must be >= 2, got {self.anchors}")
+        if self.ddpo_samples_per_context < 2 or self.ddpo_scenes % self.ddpo_samples_per_context:
+            raise ValueError(
+                f"ddpo_scenes {self.ddpo_scenes} must be a multiple of ddpo_samples_per_context "
+                f"{self.ddpo_samples_per_context} >= 2"
+            )
 
     @property
     def eval_seed(self) -> int:
@@ -93,8 +141,9 @@ class DemoConfig:
 @dataclass(frozen=True)
 class DemoPaths:
     """Where every result of a demo run lives: `data/train`, `data/eval` (datasets), `cache/`, `train/` (the
-    training run), `eval/<planner>/` (`gendrive eval` outputs), `cases/*.npz`, `stages/*.json` (stage markers),
-    `config.json`, `timings.json`, `report.html`."""
+    training run), `eval/<planner>/` (`gendrive eval` outputs), `cases/*.npz`, `prefs/` (anchors, preference stores,
+    pair pictures), `reward/` (the scene evaluator), `ddpo/` (the fine-tuned model), `stages/*.json` (stage
+    markers), `config.json`, `timings.json`, `report.html`."""
 
     out: Path
 
@@ -120,6 +169,45 @@ class DemoPaths:
     @property
     def cases(self) -> Path:
         return self.out / "cases"
+
+    @property
+    def anchors(self) -> Path:
+        return self.out / "prefs" / "anchors.json"
+
+    @property
+    def pref_scenes(self) -> Path:
+        """The preference store of the guided scenes."""
+        return self.out / "prefs" / "scenes"
+
+    @property
+    def pref_pairs(self) -> Path:
+        """A copy of `pref_scenes` with the pairs and their filter steps."""
+        return self.out / "prefs" / "pairs"
+
+    @property
+    def pref_judged(self) -> Path:
+        """A copy of `pref_pairs` with the judge's labels (what the evaluator trains on)."""
+        return self.out / "prefs" / "judged"
+
+    @property
+    def vlm_cache(self) -> Path:
+        """The vlm judge's answers, kept across judge reruns."""
+        return self.out / "prefs" / "vlm-cache"
+
+    @property
+    def pair_views(self) -> Path:
+        """Pictures of judged pairs (`NN.png`) and `views.json`."""
+        return self.out / "prefs" / "views"
+
+    @property
+    def reward(self) -> Path:
+        """The scene evaluator's training run."""
+        return self.out / "reward"
+
+    @property
+    def ddpo(self) -> Path:
+        """The DDPO fine-tuning run."""
+        return self.out / "ddpo"
 
     @property
     def report(self) -> Path:

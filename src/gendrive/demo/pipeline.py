@@ -12,11 +12,16 @@ Stages (each resumable, timed and reused on a rerun unless its settings changed 
    by the PDM score (the paper's "Multiple + PDM"), for the model trained here and for the published checkpoint
    (`DemoConfig.pretrained`, `gendrive.models.hub`), each row saying which model it is;
 7. `cases`: the best and worst Gen-Drive scenarios re-simulated, one planning step recorded (`gendrive.demo.cases`);
-8. `report`: `OUT/report.html` from the saved results (`gendrive.demo.report`).
+8. the scene evaluator (`gendrive.demo.preferences`): `anchors`, `prefs-generate`, `prefs-pairs`, `prefs-judge`,
+   `pair-views`, `reward`; then the "Multiple + Learned" row (S samples, the evaluator's choice);
+9. `ddpo`: the model fine-tuned with DDPO (`gendrive.demo.finetune`), then its rows "fine-tuned single" and
+   "fine-tuned Multiple (learned)";
+10. `report`: `OUT/report.html` from the saved results (`gendrive.demo.report`).
 
 Layout of OUT: `data/train`, `data/eval` (datasets), `cache/`, `train/` (the run: checkpoints, metrics.jsonl),
-`eval/<planner>/` (summary.json, scenarios.csv, config.json), `cases/*.npz`, `stages/*.json` (markers),
-`config.json`, `timings.json`, `report.html`.
+`eval/<planner>/` (summary.json, scenarios.csv, config.json), `cases/*.npz`, `prefs/` (anchors, the preference
+stores, pair pictures), `reward/`, `ddpo/` (runs), `stages/*.json` (markers), `config.json`, `timings.json`,
+`report.html`.
 """
 
 from __future__ import annotations
@@ -39,8 +44,10 @@ from gendrive.data import read_scenarios
 from gendrive.data.synth import SynthConfig, synthesize
 from gendrive.demo.cases import pick_cases, record_case
 from gendrive.demo.config import DemoConfig, DemoPaths
+from gendrive.demo.finetune import ddpo_stage
+from gendrive.demo.preferences import check_judge, evaluator_stages
 from gendrive.demo.report import write_demo_report
-from gendrive.demo.stages import ProgressFn, Stage, StageRunner, StageTiming
+from gendrive.demo.stages import DemoError, ProgressFn, Stage, StageRunner, StageTiming
 from gendrive.features.cache import CacheOptions, build_cache
 from gendrive.features.spec import SMALL
 from gendrive.models.hub import PREFIX
@@ -49,10 +56,6 @@ from gendrive.sim.evaluate import EvalConfig, evaluate
 from gendrive.sim.metrics import CLS_METRICS
 from gendrive.train.args import TrainArgs
 from gendrive.train.base import train
-
-
-class DemoError(RuntimeError):
-    """A stage produced nothing the next stages could use."""
 
 
 @dataclass(frozen=True)
@@ -67,6 +70,9 @@ class PlannerRun:
         checkpoint: the learned planner's model: None for the model the demo trains, else a published checkpoint
             (`pretrained:NAME`).
         samples: generated scenes per plan of a learned planner (1: the paper's "single").
+        finetuned: the model the demo fine-tuned with DDPO instead of the one it trained.
+        select: the plan selection rule of a multiple-sample row ("": `DemoConfig.select`; `learned`: the scene
+            evaluator the demo trained).
     """
 
     label: str
@@ -75,6 +81,22 @@ class PlannerRun:
     learned: bool = False
     checkpoint: str | None = None
     samples: int = 1
+    finetuned: bool = False
+    select: str = ""
+
+    def inputs(self) -> tuple[str, ...]:
+        """The stages its evaluation reads."""
+        own = () if self.checkpoint or not self.learned else ("train",)
+        return (
+            "synth-eval",
+            *own,
+            *(("ddpo",) if self.finetuned else ()),
+            *(("reward",) if self.uses_evaluator else ()),
+        )
+
+    @property
+    def uses_evaluator(self) -> bool:
+        return self.select == "learned"
 
 
 def planner_runs(config: DemoConfig) -> tuple[PlannerRun, ...]:
@@ -90,10 +112,21 @@ def planner_runs(config: DemoConfig) -> tuple[PlannerRun, ...]:
         f"{config.select.upper()} score (the paper's 'Multiple + PDM')"
     )
     single = "one generated scene per plan (the paper's 'single')"
+    by_evaluator = (
+        f"{config.samples} scenes generated per plan, the ego plan chosen by the scene evaluator trained here on "
+        f"{config.judge}-judged pairs (the paper's 'Multiple + Learned')"
+    )
     own = "Gen-Drive, the small model trained here"
+    tuned = f"{own}, DDPO fine-tuned for {config.ddpo_steps} steps with the {config.ddpo_reward} reward"
+    S = config.samples
     learned = [
         PlannerRun("gendrive_single", "gendrive", f"{own}, {single}", learned=True),
-        PlannerRun("gendrive_multi", "gendrive", f"{own}, {multiple}", learned=True, samples=config.samples),
+        PlannerRun("gendrive_multi", "gendrive", f"{own}, {multiple}", learned=True, samples=S),
+        PlannerRun("gendrive_multi_learned", "gendrive", f"{own}, {by_evaluator}", True, samples=S, select="learned"),
+        PlannerRun("finetuned_single", "gendrive", f"{tuned}, {single}", learned=True, finetuned=True),
+        PlannerRun(
+            "finetuned_multi", "gendrive", f"{tuned}, {by_evaluator}", True, samples=S, finetuned=True, select="learned"
+        ),
     ]
     if config.pretrained:
         name = f"{PREFIX}{config.pretrained}"
@@ -190,11 +223,13 @@ def eval_config(paths: DemoPaths, config: DemoConfig, run: PlannerRun) -> EvalCo
     """The closed-loop evaluation of one planner: 1 Hz, iLQR (the paper's), held-out scenarios."""
     options: tuple[str, ...] = ()
     if run.learned:
-        options = (f"select={config.select}", f"seed={config.seed}", f"threads={config.threads}")
+        options = (f"select={run.select or config.select}", f"seed={config.seed}", f"threads={config.threads}")
+        options += (f"evaluator={paths.reward}",) if run.uses_evaluator else ()
+    model = run.checkpoint or str(paths.ddpo if run.finetuned else paths.run)
     return EvalConfig(
         data=str(paths.eval_data),
         planner=run.planner,
-        checkpoint=(run.checkpoint or str(paths.run)) if run.learned else None,
+        checkpoint=model if run.learned else None,
         samples=run.samples if run.learned else None,
         options=options,
         replan_hz=1.0,
@@ -262,7 +297,7 @@ def build_stages(config: DemoConfig, paths: DemoPaths) -> list[Stage]:
     ]
     runs = planner_runs(config)
     for run in (r for r in runs if not r.learned):
-        stages.append(_eval_stage(config, paths, run, ("synth-eval",)))
+        stages.append(_eval_stage(config, paths, run))
     stages += [
         Stage(
             "cache",
@@ -282,8 +317,8 @@ def build_stages(config: DemoConfig, paths: DemoPaths) -> list[Stage]:
             own_progress=True,
         ),
     ]
-    for run in (r for r in runs if r.learned):
-        stages.append(_eval_stage(config, paths, run, ("synth-eval",) if run.checkpoint else ("synth-eval", "train")))
+    base = [r for r in runs if r.learned and not r.finetuned and not r.uses_evaluator]
+    stages += [_eval_stage(config, paths, run) for run in base]
     multi = next(r for r in runs if r.label == "gendrive_multi")
     stages.append(
         Stage(
@@ -295,12 +330,17 @@ def build_stages(config: DemoConfig, paths: DemoPaths) -> list[Stage]:
             (f"eval-{multi.label}",),
         )
     )
+    stages += evaluator_stages(config, paths)
+    stages += [_eval_stage(config, paths, run) for run in runs if run.uses_evaluator and not run.finetuned]
+    stages.append(ddpo_stage(config, paths))
+    stages += [_eval_stage(config, paths, run) for run in runs if run.finetuned]
     return stages
 
 
-def _eval_stage(config: DemoConfig, paths: DemoPaths, run: PlannerRun, inputs: tuple[str, ...]) -> Stage:
+def _eval_stage(config: DemoConfig, paths: DemoPaths, run: PlannerRun) -> Stage:
     evaluation = eval_config(paths, config, run)
     settings = {k: v for k, v in asdict(evaluation).items() if k not in ("workers", "data", "checkpoint")}
+    settings["options"] = [o for o in evaluation.options if not o.startswith("evaluator=")]  # the reward stage's key
     if run.checkpoint:  # a published model: its name is part of what the stage computed
         settings["checkpoint"] = run.checkpoint
     return Stage(
@@ -309,7 +349,7 @@ def _eval_stage(config: DemoConfig, paths: DemoPaths, run: PlannerRun, inputs: t
         _evaluate(paths, config, run),
         settings,
         (paths.evaluation(run.label),),
-        inputs,
+        run.inputs(),
     )
 
 
@@ -325,6 +365,7 @@ def run_demo(config: DemoConfig, command: str = "gendrive demo", console: Consol
     torch.set_num_threads(config.threads)  # on 2 busy cores one thread trains fastest (measured; see DemoConfig)
     started, machine = time.perf_counter(), machine_facts()
     paths = DemoPaths(Path(config.out))
+    check_judge(config, paths)
     paths.out.mkdir(parents=True, exist_ok=True)
     rows = [{"label": r.label, "description": r.description} for r in planner_runs(config)]
     saved = {"demo": config.to_dict(), "command": command, "planners": rows, "train": asdict(train_args(paths, config))}

@@ -1,8 +1,10 @@
 """`write_demo_report`: report.html from a demo folder's saved results only (no model is loaded).
 
-It reads `config.json`, `eval/<planner>/summary.json`, the training run's `metrics.jsonl` and `val.json`,
-`cases/*.npz` (drawn over their scenarios, read from the held-out dataset) and `timings.json`, so that it can be
-rerun on any finished or partial demo folder: missing pieces are left out of the page.
+It reads `config.json`, `eval/<planner>/summary.json` and `scenarios.csv`, the training run's `metrics.jsonl` and
+`val.json`, `cases/*.npz` (drawn over their scenarios, read from the held-out dataset), the judged pairs' pictures
+and `views.json`, the scene evaluator's `val.json`, the DDPO run's `metrics.jsonl` and `timings.json`, so that it
+can be rerun on any finished or partial demo folder: missing pieces are left out of the page. The paper's figures
+come from `gendrive.sim.table1.PAPER`; the Table I tables from `gendrive.demo.table1`.
 """
 
 from __future__ import annotations
@@ -13,13 +15,15 @@ from typing import Any
 
 from gendrive.data import read_scenarios
 from gendrive.demo.config import DemoPaths
+from gendrive.demo.finetune import PAPER_DDPO_STEPS
+from gendrive.demo.preferences import VIEWS_FILE
+from gendrive.demo.table1 import paper_figures, table1_tables
 from gendrive.report.cases import CaseRecord, render_case
 from gendrive.report.curves import read_metrics, training_curves
 from gendrive.report.html import Figure64, PlannerResult, ReportInputs, figure_png, write_report
 
-#: the paper's Table I on nuPlan's reduced Val14 (score, collision, progress), for the notes
-PAPER = {"pdm_closed": (0.9121, 0.9701, 0.9268), "gendrive_single": (0.8260, 0.9160, 0.8435)}
-PAPER["gendrive_multi"] = (0.8087, 0.9253, 0.8587)  # "Multiple + PDM"
+#: the DDPO step time measured by `benchmarks/ddpo_step.py` (in a source checkout), for the paper's schedule
+DDPO_BENCHMARK = Path(__file__).resolve().parents[3] / "benchmarks" / "results" / "ddpo_step.json"
 
 
 def _json(path: Path) -> dict[str, Any] | None:
@@ -30,16 +34,22 @@ def comparison_notes(summaries: dict[str, dict[str, Any]]) -> list[str]:
     """Plain sentences comparing Gen-Drive with PDM-Closed here and in the paper."""
     notes = []
     pdm = summaries.get("pdm_closed")
-    for label, name in (("gendrive_single", "single"), ("gendrive_multi", "Multiple + PDM")):
-        ours = summaries.get(label)
-        if not ours or ours.get("score") is None or not pdm or pdm.get("score") is None:
+    rows = (
+        ("gendrive_single", "single"),
+        ("gendrive_multi", "Multiple + PDM"),
+        ("gendrive_multi_learned", "Multiple + Learned"),
+        ("finetuned_single", "fine-tuned, single"),
+        ("finetuned_multi", "fine-tuned, Multiple + Learned"),
+    )
+    for label, name in rows:
+        ours, paper = summaries.get(label), paper_figures(label)
+        if not ours or ours.get("score") is None or not pdm or pdm.get("score") is None or paper is None:
             continue
         verdict = "below" if ours["score"] < pdm["score"] else "at or above"
-        paper = PAPER[label]
         notes.append(
             f"Gen-Drive ({name}) scores {ours['score']:.3f}, {verdict} PDM-Closed's {pdm['score']:.3f} on these "
             f"{ours['scenarios_scored']} held-out scenarios; in the paper (nuPlan Val14, a model trained on 450k "
-            f"segments) it scored {paper[0]:.3f} against {PAPER['pdm_closed'][0]:.3f}."
+            f"segments) it scored {paper[0]:.3f} against {paper_figures('pdm_closed')[0]:.3f}."
         )
     if notes:
         notes.append(
@@ -75,6 +85,86 @@ def case_figures(paths: DemoPaths) -> list[Figure64]:
     return figures
 
 
+def pair_figures(paths: DemoPaths) -> list[Figure64]:
+    """The pictured judged pairs, side A then side B, each captioned with the judge's verdict."""
+    record = _json(paths.pair_views / VIEWS_FILE)
+    figures = []
+    for i, view in enumerate(record["views"] if record else [], start=1):
+        pair, label = view["pair"], view["label"]
+        verdict = {"A": "A is better", "B": "B is better", "tie": "A and B are equally good"}.get(label, label)
+        scores = (
+            f" (score A {view['score_a']:.3f}, score B {view['score_b']:.3f})"
+            if view.get("score_a") is not None
+            else ""
+        )
+        for side, file in zip("AB", view["files"], strict=True):
+            caption = (
+                f"Pair {i}, side {side}: scene {view['scene']}, samples {pair['a']} (A) and {pair['b']} (B), plans "
+                f"{pair['discrepancy']:.1f} m apart; judge {view['judge']}: {verdict}{scores}. Ego orange, its plan "
+                "green, other agents blue with their generated futures orange, 100 m x 100 m, ego frame."
+            )
+            figures.append(Figure64(caption, (paths.pair_views / file).read_bytes()))
+    return figures
+
+
+def evaluator_notes(paths: DemoPaths) -> list[str]:
+    """Sentences on the preference data, the scene evaluator's held-out accuracy and the DDPO fine-tuning."""
+    notes = []
+    record = _json(paths.pair_views / VIEWS_FILE)
+    if record:
+        store = record["store"]
+        steps = ", ".join(f"{k} {v}" for k, v in store["pairs_by_step"].items())
+        labels = "; ".join(f"{k}: " + ", ".join(f"{a} {n}" for a, n in c.items()) for k, c in store["labels"].items())
+        notes.append(
+            f"Preference data: {store['scenes']} guided scenes ({store['samples']} samples), {store['pairs']} pairs "
+            f"decided by {steps}; judge labels {labels or 'none'}."
+        )
+    val = _json(paths.reward / "val.json")
+    if val:
+        shown = [
+            f"{name} {row['evaluator']:.3f} on {row['pairs']} decided pairs"
+            + (f" (ranking by PDM score: {row['pdm']:.3f})" if row.get("pdm") is not None else "")
+            for name, row in val["accuracy"].items()
+            if row["evaluator"] is not None
+        ]
+        notes.append(
+            f"Scene evaluator: {val['step']} steps on {val['pairs']['train_pairs']} {val['judge']}-judged and "
+            f"filter-decided pairs; held-out pair accuracy {', '.join(shown) or 'not measured (no held-out pair)'}."
+        )
+    notes += ddpo_notes(paths)
+    return notes
+
+
+def ddpo_notes(paths: DemoPaths) -> list[str]:
+    """How many DDPO steps ran against the paper's, and what the paper's schedule would cost."""
+    metrics = paths.ddpo / "metrics.jsonl"
+    config = _json(paths.ddpo / "config.json")
+    if not metrics.exists() or not config:
+        return []
+    rows = [r for r in read_metrics(metrics) if "charts/step_s" in r]
+    if not rows:
+        return []
+    ddpo = config["ddpo"]
+    step_s = sorted(r["charts/step_s"] for r in rows)[len(rows) // 2]
+    hours = PAPER_DDPO_STEPS * step_s / 3600
+    rewards = f"{rows[0]['reward/mean']:.3f} at step {rows[0]['step']}, {rows[-1]['reward/mean']:.3f} at step "
+    note = (
+        f"DDPO: {ddpo['steps']} steps of m = {ddpo['scenes_per_step']} scenes and I = {ddpo['inner_iterations']} "
+        f"updates (lr {ddpo['lr']:g}, reward {ddpo['reward']}), against the paper's {PAPER_DDPO_STEPS}; median "
+        f"{step_s:.2f} s per step here, so the paper's {PAPER_DDPO_STEPS} steps would take {hours:.1f} h with this "
+        f"model. Mean reward {rewards}{rows[-1]['step']}."
+    )
+    bench = _json(DDPO_BENCHMARK)
+    if bench and "paper_schedule" in bench:
+        schedule = bench["paper_schedule"]
+        note += (
+            f" benchmarks/results/ddpo_step.json measured the paper's schedule ({schedule['steps']} x "
+            f"{schedule['inner_iterations']} x {schedule['scenes_per_step']}) at {schedule['small_model_hours']:.1f} h "
+            f"for the small model and {schedule['paper_model_hours']:.0f} h at paper size on one CPU thread."
+        )
+    return [note]
+
+
 def write_demo_report(out: str | Path) -> Path:
     """Write `OUT/report.html` from what the demo saved in `out`; returns its path."""
     paths = DemoPaths(Path(out))
@@ -93,7 +183,9 @@ def write_demo_report(out: str | Path) -> Path:
         caption = "Training loss (every 10 steps) and validation errors of the generated scenes (every validation)"
         figures.append(("Training", Figure64(caption, figure_png(curves))))
     figures += [("Good and bad cases", f) for f in case_figures(paths)]
+    figures += [("Judged pairs", f) for f in pair_figures(paths)]
     timings = _json(paths.timings) or {}
+    select = config.get("demo", {}).get("select", "pdm")
     inputs = ReportInputs(
         title="Gen-Drive demo: synthetic SUMO towns, small model, closed-loop evaluation",
         command=config.get("command", "gendrive demo"),
@@ -107,6 +199,7 @@ def write_demo_report(out: str | Path) -> Path:
             "load_average_end": timings.get("load_average_end"),
             "seconds_wall": timings.get("seconds_wall"),
         },
-        notes=comparison_notes(summaries),
+        notes=comparison_notes(summaries) + evaluator_notes(paths),
+        tables=table1_tables(paths, [row["label"] for row in config.get("planners", [])], select),
     )
     return write_report(inputs, paths.report)

@@ -28,6 +28,10 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 ProgressFn = Callable[[int, "int | None"], None]
 
 
+class DemoError(RuntimeError):
+    """A stage produced nothing the next stages could use."""
+
+
 @dataclass
 class StageTiming:
     """What a stage cost.

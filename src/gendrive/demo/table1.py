@@ -1,0 +1,88 @@
+"""The demo's Gen-Drive rows in the layout of the paper's Table I (`gendrive.sim.table1`, `gendrive.report.table1`).
+
+The demo evaluates on its own held-out towns, not on a built benchmark, so it does not call `run_table1`; it maps
+its rows to Table I's (`TABLE1_ROWS`) and builds the same entries from its `eval/<label>/` folders
+(`row_figures`: intervals, spread over scenarios), the paired comparison of each Gen-Drive row with the base single
+(`compare_runs`) and the paper's orderings checked on its scores (`check_orderings`), for the report's tables
+(`intervals_table`, `comparisons_table`, `orderings_table`). Only saved results are read.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from gendrive.demo.config import DemoPaths
+from gendrive.report.table1 import comparisons_table, intervals_table, orderings_table
+from gendrive.sim.compare import compare_runs
+from gendrive.sim.results import FIGURES
+from gendrive.sim.table1 import BASE_SINGLE, PAPER, check_orderings, row_figures
+
+#: demo row label -> (Table I row label, the paper's name of the row)
+TABLE1_ROWS = {
+    "gendrive_single": (BASE_SINGLE, "Gen-Drive (Single)"),
+    "gendrive_multi": ("base_multi_pdm", "Gen-Drive (Multiple + PDM)"),
+    "gendrive_multi_learned": ("base_multi_learned", "Gen-Drive (Multiple + Learned)"),
+    "finetuned_single": ("finetuned_single", "Gen-Drive (Fine-tuned, Single)"),
+    "finetuned_multi": ("finetuned_multi", "Gen-Drive (Fine-tuned, Multiple)"),
+    "pdm_closed": ("pdm_closed", "PDM-Closed"),
+    "idm": ("idm", "IDM"),
+    "constant_velocity": ("constant_velocity", "Constant velocity"),
+    "log_replay": ("log_replay", "Log replay"),
+}
+
+
+def table1_label(label: str, select: str) -> str | None:
+    """The Table I row of a demo row (None: none; the multiple row is "Multiple + PDM" only with `select=pdm`)."""
+    if label == "gendrive_multi" and select != "pdm":
+        return None
+    return TABLE1_ROWS[label][0] if label in TABLE1_ROWS else None
+
+
+def paper_figures(label: str) -> tuple[float, float, float] | None:
+    """The paper's (score, collision, progress) of a demo row, None where Table I has none."""
+    return PAPER.get(TABLE1_ROWS[label][0]) if label in TABLE1_ROWS else None
+
+
+def table1_entries(paths: DemoPaths, labels: list[str], select: str) -> dict[str, dict[str, Any]]:
+    """Table I entries (as `table1.json`'s rows) of the demo rows among `labels` that finished, by Table I label,
+    in Table I's order; each Gen-Drive row but the base single with its paired comparison against the base single."""
+    entries: dict[str, dict[str, Any]] = {}
+    for label in (row for row in TABLE1_ROWS if row in labels):
+        row, folder = table1_label(label, select), paths.evaluation(label)
+        summary_file = folder / "summary.json"
+        if row is None or not summary_file.exists():
+            continue
+        paper = PAPER.get(row)
+        entries[row] = {
+            "label": label,
+            "name": TABLE1_ROWS[label][1],
+            "status": "ran",
+            "folder": str(folder),
+            "paper": dict(zip(FIGURES, paper, strict=True)) if paper else None,
+            **row_figures(json.loads(summary_file.read_text()), folder),
+        }
+    base = entries.get(BASE_SINGLE)
+    for row, entry in entries.items():
+        if base is None or row == BASE_SINGLE or not entry["label"].startswith(("gendrive", "finetuned")):
+            continue
+        try:
+            entry["vs_base_single"] = compare_runs(Path(base["folder"]), Path(entry["folder"])).to_dict()
+        except ValueError as exc:  # no scenario scored in both
+            entry["vs_base_single"] = {"error": str(exc)}
+    return entries
+
+
+def table1_tables(paths: DemoPaths, labels: list[str], select: str) -> list[tuple[str, str]]:
+    """The report's Table I tables (heading, HTML) of the demo's rows; none when no Gen-Drive row finished."""
+    entries = table1_entries(paths, labels, select)
+    if BASE_SINGLE not in entries:
+        return []
+    rows = list(entries.values())
+    checked = [o for o in check_orderings(entries) if o["a"] in entries and o["b"] in entries]
+    return [
+        ("Table I layout: intervals (95 % bootstrap) and spread over scenarios", intervals_table(rows)),
+        ("Table I layout: against the base single (paired by scenario)", comparisons_table(rows)),
+        ("Table I layout: the paper's orderings on the demo's scores", orderings_table(checked)),
+    ]
