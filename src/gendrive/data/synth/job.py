@@ -4,8 +4,11 @@ The job is a sequence of independent SUMO runs. Run k draws its own town and dem
 `SeedSequence([seed, k])`, simulates `warmup` seconds plus as many windows as its share of the scenarios needs,
 cuts the recording into `scenarios_per_run` scenarios and writes them to `shard-<k>.arrow`. Its SUMO files stay in
 `networks/run-<k>/` (plain XML, `town.net.xml`, `town.rou.xml`, `town.add.xml`, `town.sumocfg`), referenced from
-every scenario's `metadata["sumo"]` with the window's begin time and the ego's vehicle id, so that a closed-loop
-simulation can reload the same traffic (`sumo -c town.sumocfg`, run to `begin`, then take over the ego).
+every scenario's `metadata["sumo"]` with the window's begin time, its current time and the ego's vehicle id, so
+that a closed-loop simulation can reload the same traffic (`sumo -c town.sumocfg`, run to `current_time`, then take
+over the ego: `gendrive eval --agents sumo`). SUMO's state at each scenario's current time is saved too
+(`networks/run-<k>/states/t<time>.xml.gz`, `metadata["sumo"]["state"]`), so that the closed loop loads the town
+there instead of simulating the minutes before it again.
 
 Runs are spread over `workers` processes. The job is resumable: a run whose shard and `run.json` exist is not
 redone, and asking for more scenarios later adds runs. The same seed and configuration give byte-identical files.
@@ -33,8 +36,8 @@ from gendrive.data.serialize import FORMAT_VERSION
 from gendrive.data.shards import MANIFEST, SCHEMA, write_shard
 from gendrive.data.synth.demand import DemandConfig, write_demand
 from gendrive.data.synth.netfile import read_net
-from gendrive.data.synth.scenes import SceneConfig, SceneCutter
-from gendrive.data.synth.simulate import SimConfig, run_simulation, write_sumocfg
+from gendrive.data.synth.scenes import SceneConfig, SceneCutter, window_starts, window_times
+from gendrive.data.synth.simulate import STEP_LENGTH, SimConfig, run_simulation, write_sumocfg
 from gendrive.data.synth.sumo import SumoError, sumo_version
 from gendrive.data.synth.tags import SCENARIO_TYPES
 from gendrive.data.synth.town import TownConfig, build_network, plan_town
@@ -46,6 +49,7 @@ KIND = "gendrive synthetic dataset (Eclipse SUMO)"
 FAILURES = "failures.jsonl"
 RUN_SUMMARY = "run.json"
 NETWORKS = "networks"
+STATES = "states"
 
 
 @dataclass(frozen=True)
@@ -124,6 +128,16 @@ def run_dir(out: Path, run: int) -> Path:
     return out / NETWORKS / f"run-{run:05d}"
 
 
+def state_files(folder: Path, config: SynthConfig, end: float) -> dict[float, Path]:
+    """Current time [s] of every window a run simulated until `end` can cut -> where SUMO's state then is saved."""
+    num_steps = int(np.rint((end - config.warmup) / STEP_LENGTH))
+    times = [
+        window_times(config.warmup, k, config.scenes, STEP_LENGTH)[1]
+        for k in window_starts(num_steps, config.scenes, STEP_LENGTH)
+    ]
+    return {t: folder / STATES / f"t{t:.1f}.xml.gz" for t in times}
+
+
 def synthesize_run(out: Path, seed: int, run: int, count: int, config: SynthConfig) -> RunResult:
     """Draw, simulate and cut one run; write its shard and `run.json`. Failures come back in `RunResult.error`."""
     result = RunResult(run=run, requested=count)
@@ -138,7 +152,8 @@ def synthesize_run(out: Path, seed: int, run: int, count: int, config: SynthConf
         end = config.run_end(count)
         routes, additional = write_demand(net, rng, folder, end, config.demand, seed=sumo_seed)
         cfg = write_sumocfg(folder, net_path, routes, additional, end, sumo_seed, config.sim)
-        rec = run_simulation(cfg, config.warmup, end, workdir=folder)
+        states = state_files(folder, config, end)
+        rec = run_simulation(cfg, config.warmup, end, workdir=folder, states=states)
         rel = folder.relative_to(out).as_posix()
         meta = {
             "town": f"town-s{seed}-r{run:05d}",
@@ -155,6 +170,12 @@ def synthesize_run(out: Path, seed: int, run: int, count: int, config: SynthConf
         }
         cutter = SceneCutter(rec, VehicleTypes.read(routes), town, config.scenes, seed=sumo_seed, metadata=meta)
         scenarios = cutter.cut(count, prefix=f"sumo-s{seed}-r{run:05d}")
+        used = {s.metadata["sumo"]["current_time"] for s in scenarios}
+        for s in scenarios:
+            s.metadata["sumo"]["state"] = states[s.metadata["sumo"]["current_time"]].relative_to(out).as_posix()
+        for t, path in states.items():
+            if t not in used:
+                path.unlink()
         result.written = write_shard(out / shard_name(run), scenarios)
         result.tags = {t: sum(t in s.tags for s in scenarios) for t in sorted({t for s in scenarios for t in s.tags})}
         (folder / RUN_SUMMARY).write_text(json.dumps(asdict(result), indent=1, sort_keys=True) + "\n")

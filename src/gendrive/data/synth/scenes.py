@@ -61,6 +61,19 @@ class SceneConfig:
         return self.history_steps + 1 + self.future_steps
 
 
+def window_starts(num_steps: int, config: SceneConfig, dt: float) -> list[int]:
+    """First steps of the windows cut from a recording of `num_steps` steps of `dt` seconds."""
+    stride = round(config.window_stride / dt)
+    return list(range(0, num_steps - config.num_steps + 1, stride))
+
+
+def window_times(recording_begin: float, start: int, config: SceneConfig, dt: float) -> tuple[float, float]:
+    """Simulation times [s] of a window's first step and of its current step (the scenario's start), rounded to
+    the millisecond as `metadata["sumo"]` records them."""
+    begin = recording_begin + start * dt
+    return round(begin, 3), round(begin + config.history_steps * dt, 3)
+
+
 def overlapping_pairs(
     x: np.ndarray,
     y: np.ndarray,
@@ -145,8 +158,7 @@ class SceneCutter:
         self.counts = dict.fromkeys(SCENARIO_TYPES, 0)
 
     def window_starts(self) -> list[int]:
-        stride = round(self.config.window_stride / self.rec.dt)
-        return list(range(0, self.rec.num_steps - self.config.num_steps + 1, stride))
+        return window_starts(self.rec.num_steps, self.config, self.rec.dt)
 
     def cut(self, count: int, prefix: str) -> list[Scenario]:
         """Up to `count` scenarios, windows in order, ids `<prefix>-<k>`."""
@@ -248,14 +260,14 @@ class SceneCutter:
         )
         ego_id = str(self.rec.ids[w.agents[ego]])
         route = crop_route(self._route(w, ego, ego_id), lane_map)
-        begin = self.rec.begin + w.start * self.rec.dt
+        begin, current_time = window_times(self.rec.begin, w.start, cfg, self.rec.dt)
         meta = dict(self.metadata)
         meta["sumo"] = dict(
             meta.get("sumo", {}),
             ego_vehicle=ego_id,
             ego_vtype=str(self.rec.vtype[w.agents[ego]]),
-            begin=round(begin, 3),
-            current_time=round(begin + c * self.rec.dt, 3),
+            begin=begin,
+            current_time=current_time,
         )
         meta |= {"window": w_index, "dropped_overlapping_agents": dropped}
         meta["ego_rule"] = EgoRule.TAG_BALANCED  # among the cars seen for the whole window

@@ -19,13 +19,23 @@ Why a `sumo` subprocess and not libsumo: for recording, libsumo in-process (subs
 person, read each step) took as long as the subprocess writing Parquet (11.9 s against 10.9 s plus 0.3 s of
 reading, for 400 s of a grid with about 300 vehicles), needs a Python loop over agents every step, and prints a
 pyarrow-version warning on import (it bundles its own Arrow for its Parquet output; pyarrow kept working beside it
-in that test). Driving an ego in closed loop will need libsumo or TraCI; recording does not.
+in that test). Driving an ego in closed loop (`gendrive.sim.agents.sumo_agents`) uses libsumo or TraCI; recording
+does not.
+
+The run can also save SUMO's state at given times (`--save-state.times`, sumo.dlr.de/docs/Simulation/SaveAndLoad.html:
+vehicles, persons with `--save-state.transportables`, the random number generators with `--save-state.rng`,
+positions at 8 decimals with `--save-state.precision`), so that a closed-loop simulation starts from the town at a
+scenario's start without simulating the time before it again. SUMO writes them as plain XML; its "generated on"
+header is removed and the file gzip-compressed without a timestamp (`save_state_file`), so the same seed gives
+byte-identical state files.
 """
 
 from __future__ import annotations
 
+import gzip
 import tempfile
 import xml.etree.ElementTree as ET
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,9 +45,11 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from gendrive.data.errors import ReadError
-from gendrive.data.synth.sumo import run_tool
+from gendrive.data.synth.sumo import run_tool, strip_generated_header
 
 STEP_LENGTH = 0.1  # [s], gendrive's 10 Hz
+#: decimals of positions and speeds in saved states (SUMO's default, 2, moves vehicles by up to 5 mm)
+STATE_PRECISION = 8
 
 
 @dataclass(frozen=True)
@@ -123,14 +135,45 @@ class Recording:
         return slice(int(lo), int(hi))
 
 
-def run_simulation(cfg: Path, begin: float, end: float, workdir: Path | None = None) -> Recording:
-    """Run `sumo -c cfg` until `end` and read the states recorded from `begin` [s] on."""
+def save_state_args(times: list[float], files: list[Path]) -> list[str]:
+    """SUMO options that save the full state (vehicles, persons, random number generators) at `times` [s] into
+    plain-XML `files`."""
+    return [
+        "--save-state.times", ",".join(f"{t:g}" for t in times),
+        "--save-state.files", ",".join(str(f) for f in files),
+        "--save-state.rng", "true",
+        "--save-state.transportables", "true",
+        "--save-state.precision", str(STATE_PRECISION),
+    ]  # fmt: skip
+
+
+def save_state_file(xml: Path, dest: Path) -> None:
+    """A state SUMO wrote as plain XML, without its dated header, gzip-compressed into `dest` (`.xml.gz`, which
+    SUMO loads) with no timestamp in the gzip header."""
+    strip_generated_header(xml)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    dest.write_bytes(gzip.compress(xml.read_bytes(), mtime=0))
+
+
+def run_simulation(
+    cfg: Path, begin: float, end: float, workdir: Path | None = None, states: Mapping[float, Path] | None = None
+) -> Recording:
+    """Run `sumo -c cfg` until `end` and read the states recorded from `begin` [s] on.
+
+    Args:
+        cfg: the `.sumocfg`.
+        begin, end: recording window [s].
+        workdir: where the temporary outputs go (default: the system's).
+        states: simulation time [s] -> `.xml.gz` file to save SUMO's state at that time into (`save_state_file`).
+    """
+    states = dict(states or {})
     with tempfile.TemporaryDirectory(dir=workdir) as tmp:
         tmp = Path(tmp).resolve()  # SUMO runs in the config's folder: output paths must not be relative
         tls_add = tmp / "tls_output.add.xml"
         tls_out = tmp / "tls_states.xml"
         tls_add.write_text(f'<additional><timedEvent type="SaveTLSSwitchStates" dest="{tls_out}"/></additional>\n')
         additional = ET.parse(cfg).getroot().find("input/additional-files").get("value")
+        plain = [tmp / f"state-{k}.xml" for k in range(len(states))]
         run_tool(
             "sumo",
             [
@@ -141,9 +184,12 @@ def run_simulation(cfg: Path, begin: float, end: float, workdir: Path | None = N
                 "--person-fcd-output", str(tmp / "person_fcd.parquet"),
                 "--fcd-output.attributes", "x,y,angle,speed,type,lane,edge",
                 "--device.fcd.begin", f"{begin:g}",
+                *(save_state_args(list(states), plain) if states else []),
             ],
             cwd=cfg.parent,
         )  # fmt: skip
+        for xml, dest in zip(plain, states.values(), strict=True):
+            save_state_file(xml, dest)
         return _read_outputs(tmp, begin, end)
 
 
