@@ -29,11 +29,12 @@ import numpy as np
 from gendrive.planning import get_planner
 from gendrive.sim.bench import load_benchmark
 from gendrive.sim.metrics import AGGREGATIONS, CLS_METRICS, MetricContext, run_metrics, scenario_score, summarize
-from gendrive.sim.simulator import AGENT_MODELS, SimulationConfig, Simulator
+from gendrive.sim.simulator import SimulationConfig, Simulator
 from machine_facts import machine
 
 OUT = Path(__file__).parent / "results" / "reactive_agents.json"
 PLANNERS = {"log_replay": "repeats", "pdm_closed": 1}  # runs per scenario and mode
+MODES = ("log", "idm")  # SUMO in the loop: benchmarks/sumo_in_loop.py
 
 
 def simulate(scenario, planner: str, agents: str) -> tuple[float, float, dict]:
@@ -50,9 +51,9 @@ def simulate(scenario, planner: str, agents: str) -> tuple[float, float, dict]:
 def timing(wall: dict[str, list[float]], cpu: dict[str, list[float]]) -> dict:
     ratios = np.array(cpu["idm"]) / np.array(cpu["log"])
     return {
-        "wall_s_median": {m: float(np.median(wall[m])) for m in AGENT_MODELS},
-        "cpu_s_median": {m: float(np.median(cpu[m])) for m in AGENT_MODELS},
-        "cpu_s_total": {m: float(np.sum(cpu[m])) for m in AGENT_MODELS},
+        "wall_s_median": {m: float(np.median(wall[m])) for m in MODES},
+        "cpu_s_median": {m: float(np.median(cpu[m])) for m in MODES},
+        "cpu_s_total": {m: float(np.sum(cpu[m])) for m in MODES},
         "ratio_idm_over_log_total_cpu": float(np.sum(cpu["idm"]) / np.sum(cpu["log"])),
         "ratio_idm_over_log_median_per_scenario": float(np.median(ratios)),
         "ratio_idm_over_log_max_per_scenario": float(ratios.max()),
@@ -76,18 +77,18 @@ def main() -> None:
     results = {}
     for planner, runs in PLANNERS.items():
         runs = args.repeats if runs == "repeats" else runs
-        wall = {m: [] for m in AGENT_MODELS}
-        cpu = {m: [] for m in AGENT_MODELS}
-        rows = {m: [] for m in AGENT_MODELS}
+        wall = {m: [] for m in MODES}
+        cpu = {m: [] for m in MODES}
+        rows = {m: [] for m in MODES}
         for k, scenario in enumerate(scenarios):
-            best = {m: (np.inf, np.inf) for m in AGENT_MODELS}
+            best = {m: (np.inf, np.inf) for m in MODES}
             for r in range(runs):
-                for mode in AGENT_MODELS if (k + r) % 2 == 0 else AGENT_MODELS[::-1]:  # alternate the order
+                for mode in MODES if (k + r) % 2 == 0 else MODES[::-1]:  # alternate the order
                     w, c, row = simulate(scenario, planner, mode)
                     best[mode] = min(best[mode], (c, w))
                     if r == 0:
                         rows[mode].append(row)
-            for mode in AGENT_MODELS:
+            for mode in MODES:
                 cpu[mode].append(best[mode][0])
                 wall[mode].append(best[mode][1])
             print(f"{planner} {k + 1}/{len(scenarios)} cpu log {cpu['log'][-1]:.2f} s, idm {cpu['idm'][-1]:.2f} s")
@@ -96,13 +97,13 @@ def main() -> None:
             "time": timing(wall, cpu),
             "scores": {
                 mode: {"aggregation": AGGREGATIONS[mode], "scenarios": len(rows[mode]), **summarize(rows[mode])}
-                for mode in AGENT_MODELS
+                for mode in MODES
             },
             "per_scenario": [
                 {
                     "scenario_id": rows["log"][k]["scenario_id"],
-                    "cpu_s": {m: cpu[m][k] for m in AGENT_MODELS},
-                    "score": {AGGREGATIONS[m]: rows[m][k]["score"] for m in AGENT_MODELS},
+                    "cpu_s": {m: cpu[m][k] for m in MODES},
+                    "score": {AGGREGATIONS[m]: rows[m][k]["score"] for m in MODES},
                 }
                 for k in range(len(scenarios))
             ],

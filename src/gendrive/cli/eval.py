@@ -1,4 +1,5 @@
-"""`gendrive eval`: closed-loop evaluation of a planner with nuPlan's CLS-NR (reactive agents: CLS-R) metrics."""
+"""`gendrive eval`: closed-loop evaluation of a planner with nuPlan's CLS-NR (reactive agents: CLS-R, CLS-R (SUMO))
+metrics."""
 
 from __future__ import annotations
 
@@ -47,8 +48,9 @@ def eval_command(
     agents: str = typer.Option(
         "log",
         "--agents",
-        help="The other agents: log (replay the recording: CLS-NR) or idm (vehicles are nuPlan's reactive IDM "
-        "agents: CLS-R).",
+        help="The other agents: log (replay the recording: CLS-NR), idm (vehicles are nuPlan's reactive IDM "
+        "agents: CLS-R) or sumo (SUMO drives the vehicles and pedestrians of `gendrive data synth` scenarios, the ego "
+        "one of its vehicles: CLS-R (SUMO); other scenarios are failed rows).",
     ),
     workers: int = typer.Option(
         None, "--workers", "-j", min=1, help="Local worker processes [default: one per core]; 1 runs inline."
@@ -62,7 +64,8 @@ def eval_command(
     ),
 ) -> None:
     """Simulate a planner closed loop on every scenario of a dataset or benchmark and score it like nuPlan
-    (CLS-NR; with --agents idm the vehicles react to the ego as nuPlan's IDM agents: CLS-R). The table gives
+    (CLS-NR; with --agents idm the vehicles react to the ego as nuPlan's IDM agents: CLS-R; with --agents sumo SUMO
+    drives the agents of synthetic scenarios: CLS-R (SUMO)). The table gives
     score, collision and progress with bootstrap 95 % intervals, overall, per scenario type and per source (all in
     summary.json); `gendrive compare` tells two runs apart.
 
@@ -73,6 +76,8 @@ def eval_command(
         gendrive eval --bench real --planner pdm_closed -j 2 --out runs/eval/real/pdm_closed
 
         gendrive eval --bench sumo-300 --planner pdm_closed --agents idm -j 2 --out runs/eval/sumo-300/pdm_closed-r
+
+        gendrive eval --data runs/synth --planner pdm_closed --agents sumo -j 2 --out runs/eval/pdm_closed-sumo
 
         gendrive eval --data runs/synth --planner log_replay --out runs/eval/log_replay
 

@@ -1,5 +1,6 @@
 """`evaluate`: closed-loop evaluation of a planner over every scenario of a dataset, nuPlan's CLS-NR scores (CLS-R
-with reactive agents, `agents="idm"`).
+with reactive agents, `agents="idm"`; CLS-R (SUMO) with SUMO driving the agents of synthetic scenarios,
+`agents="sumo"`).
 
 Writes into the output folder:
 
@@ -8,9 +9,10 @@ Writes into the output folder:
   its error, and one per scene with no future to simulate (history-only test-split files, `skipped`); nothing is
   dropped: given = scored + errored + skipped;
 * `summary.json`: planner, config, the agents and the aggregation they make (`agents`, `aggregation`: CLS-NR for
-  log replay, CLS-R for IDM agents), counts, mean score, the paper's Table I columns (collision, progress), the mean
-  of every metric, bootstrap 95 % intervals of score, collision and progress (`ci`), the same figures per scenario
-  type (`by_type`) and per source (`by_source`) with their counts (`gendrive.sim.results`), and timings.
+  log replay, CLS-R for IDM agents, CLS-R (SUMO) for SUMO's), counts, mean score, the paper's Table I columns
+  (collision, progress), the mean of every metric, bootstrap 95 % intervals of score, collision and progress
+  (`ci`), the same figures per scenario type (`by_type`) and per source (`by_source`) with their counts
+  (`gendrive.sim.results`), and timings.
 
 The scenarios come from a dataset (`data`) or a built benchmark (`bench`, `gendrive.sim.bench`), which is
 verified against its hashes before any simulation; its name, version and content hash go into both JSON files.
@@ -18,6 +20,7 @@ verified against its hashes before any simulation; its name, version and content
 
 from __future__ import annotations
 
+import contextlib
 import inspect
 import json
 import logging
@@ -32,11 +35,11 @@ import numpy as np
 
 from gendrive.data import ReadError, read_scenarios
 from gendrive.data.options import parse_key_values, parse_source_options
-from gendrive.data.reader import check_source_options
+from gendrive.data.reader import check_source_options, discover
 from gendrive.data.scenario import Scenario
 from gendrive.planning import get_planner, planner_factory
 from gendrive.planning.base import Planner
-from gendrive.sim.bench import Benchmark, load_benchmark
+from gendrive.sim.bench import Benchmark, load_benchmark, read_benchmark
 from gendrive.sim.dispatch import make_dispatcher
 from gendrive.sim.metrics import AGGREGATIONS, CLS_METRICS, MetricContext, run_metrics, scenario_score, summarize
 from gendrive.sim.results import TAG_SEPARATOR, is_scored, uncertainty_summary, write_rows
@@ -59,7 +62,8 @@ class EvalConfig:
         options: more planner options, `key=value` strings (values parsed as JSON, else kept as strings).
         replan_hz: planner calls per second (1 as in the paper; 10 replans every step).
         tracker: `ilqr` (the paper's) or `lqr`.
-        agents: the other agents replay the log (`log`, CLS-NR) or are reactive IDM agents (`idm`, CLS-R).
+        agents: the other agents replay the log (`log`, CLS-NR), are reactive IDM agents (`idm`, CLS-R) or are
+            driven by SUMO (`sumo`, CLS-R (SUMO); a scenario not from `gendrive data synth` is a failed row).
         workers: local processes.
         ray_address: a Ray cluster to use instead of local processes.
         limit: evaluate only the first `limit` scenarios.
@@ -89,7 +93,10 @@ class EvalConfig:
     def simulation(self) -> SimulationConfig:
         if self.replan_hz <= 0:
             raise ValueError(f"replan_hz must be positive, got {self.replan_hz}")
-        return SimulationConfig(replan_interval_s=1.0 / self.replan_hz, tracker=self.tracker, agents=self.agents)
+        roots = sumo_roots(self) if self.agents == "sumo" else ()
+        return SimulationConfig(
+            replan_interval_s=1.0 / self.replan_hz, tracker=self.tracker, agents=self.agents, sumo_roots=roots
+        )
 
     def planner_options(self) -> dict[str, Any]:
         """The keyword options of the planner factory (None values are dropped by `get_planner`)."""
@@ -98,6 +105,21 @@ class EvalConfig:
     def reader_options(self) -> dict[str, dict[str, Any]]:
         """`source_options` as `read_scenarios` takes them, {format: {key: value}}."""
         return parse_source_options(self.source_options)
+
+
+def sumo_roots(config: EvalConfig) -> tuple[str, ...]:
+    """The absolute folders the scenarios of `config.data` are read from, which their `metadata["sumo"]` paths are
+    relative to: a benchmark's items (its `scenarios/` folder), or the dataset's folder and its items' (a folder
+    item itself, a file's folder)."""
+    if config.bench:
+        bench = read_benchmark(config.data)
+        items = [bench.root / item.path for item in bench.items]
+    else:
+        path = Path(config.data)
+        items = [path]
+        with contextlib.suppress(ReadError):  # an unreadable input is reported when the scenarios are read
+            items += [item for item, _ in discover(path, config.format).items]
+    return tuple(sorted({str((p if p.is_dir() else p.parent).resolve()) for p in items}))
 
 
 def check_planner_options(name: str, factory: Callable[..., Planner], options: dict[str, Any]) -> None:

@@ -1,6 +1,6 @@
 """Closed-loop simulation: the planner drives the ego through a recorded scene among the other agents, which replay
-the log (`agents="log"`, nuPlan's non-reactive challenge) or are reactive IDM agents (`agents="idm"`, the reactive
-challenge, `gendrive.sim.agents`).
+the log (`agents="log"`, nuPlan's non-reactive challenge), are reactive IDM agents (`agents="idm"`, the reactive
+challenge) or are driven by SUMO (`agents="sumo"`, `gendrive data synth` scenarios; `gendrive.sim.agents`).
 
 Steps of the scenario's `dt` (0.1 s) run from its `current_index` to its last step. As in nuplan-devkit
 (@e9241677, `nuplan/planning/simulation/simulation.py::Simulation.propagate`, `controller/two_stage_controller.py`),
@@ -10,8 +10,9 @@ bicycle model integrates them. Between replanning steps the last trajectory is h
 current time, so it is re-timed automatically. The ego starts from its logged state, built like nuPlan's
 `get_ego_state_for_lidarpc_token_from_db`: logged pose and body-frame velocity and acceleration, zero steering
 angle and yaw rate. Reactive agents move after the ego from the same step's states, as the devkit's observation
-is updated after the ego controller; the planner observes them as simulated, and the history's scenario holds them
-(the metrics score against what they did).
+is updated after the ego controller (SUMO also gets the ego's next pose, where its ego vehicle is placed during the
+SUMO step); the planner observes them as simulated, and the history's scenario holds them (the metrics score
+against what they did).
 """
 
 from __future__ import annotations
@@ -26,12 +27,10 @@ from gendrive.control.state import EgoState, stack_states
 from gendrive.control.trajectory import Trajectory
 from gendrive.data.scenario import AgentTracks, Scenario
 from gendrive.planning.base import MIN_PLAN_HORIZON_S, Planner, PlannerInput
-from gendrive.sim.agents import IDMAgents
+from gendrive.sim.agents import AGENT_MODELS, open_agents
 from gendrive.sim.history import SimulationHistory
 
 NO_FUTURE = "no future to simulate"  # why a history-only scene (e.g. a test-split file) cannot be simulated
-#: how the other agents move: their log, or reactive IDM agents
-AGENT_MODELS = ("log", "idm")
 
 
 def has_future(scenario: Scenario) -> bool:
@@ -51,13 +50,17 @@ class SimulationConfig:
         replan_interval_s: time between planner calls [s]: 1.0 is the paper's 1 Hz, 0.1 replans every step.
         tracker: `lqr` or `ilqr` (the paper's).
         vehicle: the simulated ego's geometry (nuPlan's Pacifica).
-        agents: `log` (the other agents replay the recording) or `idm` (vehicles are reactive IDM agents).
+        agents: `log` (the other agents replay the recording), `idm` (vehicles are reactive IDM agents) or `sumo`
+            (SUMO drives the vehicles and pedestrians of a `gendrive data synth` scenario).
+        sumo_roots: folders the SUMO files of synthetic scenarios are found under (`sumo`: their dataset's folder,
+            a benchmark's `scenarios/`), absolute.
     """
 
     replan_interval_s: float = 1.0
     tracker: str = "ilqr"
     vehicle: VehicleParameters = field(default_factory=pacifica)
     agents: str = "log"
+    sumo_roots: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.agents not in AGENT_MODELS:
@@ -130,29 +133,31 @@ class Simulator:
         tracker = get_tracker(cfg.tracker)
         ego = initial_ego_state(scenario, cfg.vehicle)
         planner.initialize(scenario if planner.uses_log_future else observe(scenario, start, stack_states([ego])))
-        agents = IDMAgents(scenario) if cfg.agents == "idm" else None
         states, plans, plan_times = [ego], [], []
         trajectory: Trajectory | None = None
-        for step in range(start, end + 1):
-            if (step - start) % every == 0:
-                past = stack_states(states)
-                scene = scenario if agents is None else replace(scenario, agents=agents.tracks())
-                planner_input = PlannerInput(observe(scene, step, past), ego, past, step, step * dt)
-                t0 = time.perf_counter()
-                trajectory = planner.plan(planner_input)
-                plan_times.append(time.perf_counter() - t0)
-                self._check(trajectory, step * dt, planner, scenario)
-                plans.append((step, trajectory))
-            if step == end:
-                break
-            accel, steering_rate = tracker.track(ego, trajectory)
-            if agents is not None:
-                agents.step(step, ego)
-            ego = self.bicycle.propagate(ego, accel, steering_rate, dt)
-            ego = replace(ego, time_s=(step + 1) * dt)
-            states.append(ego)
+        with open_agents(cfg.agents, scenario, cfg.vehicle, cfg.sumo_roots) as agents:
+            for step in range(start, end + 1):
+                if (step - start) % every == 0:
+                    past = stack_states(states)
+                    scene = scenario if agents is None else replace(scenario, agents=agents.tracks())
+                    planner_input = PlannerInput(observe(scene, step, past), ego, past, step, step * dt)
+                    t0 = time.perf_counter()
+                    trajectory = planner.plan(planner_input)
+                    plan_times.append(time.perf_counter() - t0)
+                    self._check(trajectory, step * dt, planner, scenario)
+                    plans.append((step, trajectory))
+                if step == end:
+                    break
+                accel, steering_rate = tracker.track(ego, trajectory)
+                nxt = self.bicycle.propagate(ego, accel, steering_rate, dt)
+                nxt = replace(nxt, time_s=(step + 1) * dt)
+                if agents is not None:
+                    agents.step(step, ego, nxt)
+                ego = nxt
+                states.append(ego)
+            simulated = scenario if agents is None else replace(scenario, agents=agents.tracks())
         return SimulationHistory(
-            scenario=scenario if agents is None else replace(scenario, agents=agents.tracks()),
+            scenario=simulated,
             steps=np.arange(start, end + 1),
             ego=stack_states(states),
             plans=plans,

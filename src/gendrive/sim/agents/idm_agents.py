@@ -177,8 +177,9 @@ class IDMAgents:
         fields["valid"][self.rows] = self._valid
         return AgentTracks(**fields)
 
-    def step(self, step: int, ego: EgoState) -> None:
-        """Move the agents from `step` to `step + 1`, reacting to the ego state `ego` at `step`."""
+    def step(self, step: int, ego: EgoState, next_ego: EgoState | None = None) -> None:
+        """Move the agents from `step` to `step + 1`, reacting to the ego state `ego` at `step` (`next_ego`, the
+        ego at `step + 1`, is what SUMO's agents need and these do not: they only react to `ego`)."""
         on = self.active
         ego_xy = (float(ego.center_x), float(ego.center_y))
         gap, lead_speed = self._leaders(step, ego_xy, ego)

@@ -33,8 +33,9 @@ WEIGHTED_METRICS = {
     "ego_is_comfortable": 2.0,
 }
 CLS_METRICS = MULTIPLIER_METRICS + tuple(WEIGHTED_METRICS)
-#: how the other agents move (`SimulationConfig.agents`) -> the name of the aggregation over such runs
-AGGREGATIONS = {"log": "CLS-NR", "idm": "CLS-R"}
+#: how the other agents move (`SimulationConfig.agents`) -> the name of the aggregation over such runs; SUMO's
+#: agents are reactive too (same metrics and weights) but not the devkit's, hence a label of their own
+AGGREGATIONS = {"log": "CLS-NR", "idm": "CLS-R", "sumo": "CLS-R (SUMO)"}
 #: paper column -> nuPlan metric whose mean it is
 TABLE_COLUMNS = {"collision": "no_ego_at_fault_collisions", "progress": "ego_progress_along_expert_route"}
 

@@ -1,0 +1,142 @@
+"""SUMO in the loop (`--agents sumo`) on a freshly synthesised SUMO town (one run, four scenarios)."""
+
+from __future__ import annotations
+
+import csv
+import gzip
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from gendrive.cli.main import app
+from gendrive.data import read_scenarios
+from gendrive.data.synth import SynthConfig, synthesize
+from gendrive.planning import get_planner
+from gendrive.sim.evaluate import EvalConfig, Task, evaluate, evaluate_scenario
+from gendrive.sim.metrics import MetricContext, run_metrics
+from gendrive.sim.simulator import SimulationConfig, Simulator
+from gendrive.testing import AgentSpec, make_scenario, straight_road
+
+
+@pytest.fixture(scope="module")
+def town(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("sumo_town") / "data"
+    report = synthesize(path, 4, seed=3, config=SynthConfig(scenarios_per_run=4))
+    assert report.written == 4 and not report.failures
+    return path
+
+
+def simulate(scenario, root: Path, planner: str = "log_replay", agents: str = "sumo"):
+    config = SimulationConfig(agents=agents, tracker="lqr", sumo_roots=(str(root),))
+    return Simulator(config).run(scenario, get_planner(planner))
+
+
+def collisions(history) -> int:
+    result = run_metrics(MetricContext(history), ["no_ego_at_fault_collisions"])["no_ego_at_fault_collisions"]
+    return result.details["number_of_collisions"]
+
+
+def test_synth_saves_the_sumo_state_at_every_scenario_start_reproducibly(town):
+    for scenario in read_scenarios(town):
+        meta = scenario.metadata["sumo"]
+        state = town / meta["state"]
+        data = state.read_bytes()
+        assert data[4:8] == b"\0\0\0\0"  # no gzip timestamp
+        text = gzip.decompress(data).decode()
+        assert "generated on" not in text and f'time="{meta["current_time"]:g}' in text.replace(".00", "")
+    used = {scenario.metadata["sumo"]["state"] for scenario in read_scenarios(town)}
+    saved = {p.relative_to(town).as_posix() for p in town.glob("networks/*/states/*.xml.gz")}
+    assert saved == used  # states of windows no scenario was cut from are not kept
+
+
+@pytest.mark.parametrize("planner", ["log_replay", "idm", "pdm_closed"])
+def test_planners_run_under_sumo_agents_and_are_scored_cls_r_sumo(town, tmp_path, planner):
+    summary = evaluate(EvalConfig(data=str(town), planner=planner, agents="sumo", limit=2), tmp_path / planner)
+    assert summary["aggregation"] == "CLS-R (SUMO)" and summary["agents"] == "sumo"
+    assert summary["scenarios_scored"] == 2 and summary["scenarios_errored"] == 0
+    assert list(summary["config"]["simulation"]["sumo_roots"]) == [str(town.resolve())]
+
+
+def test_sumo_replays_the_town_close_to_the_log_and_agents_appear_as_sumo_brings_them(town):
+    scenario = next(iter(read_scenarios(town)))
+    history = simulate(scenario, town)
+    log, sim, first = scenario.agents, history.scenario.agents, scenario.current_index + 1
+    n = log.num_agents
+    assert sim.num_agents > n  # agents SUMO brought near later have rows of their own, valid from then on
+    np.testing.assert_array_equal(sim.ids[:n], log.ids)
+    np.testing.assert_array_equal(sim.x[:n, :first], log.x[:, :first])  # the logged history is kept
+    assert not sim.valid[n:, :first].any() and sim.valid[n:].any(axis=1).all()
+    both = log.valid[1:, first] & sim.valid[1:n, first]
+    assert both.sum() >= 3
+    gap = np.hypot(sim.x[1:n, first] - log.x[1:, first], sim.y[1:n, first] - log.y[1:, first])
+    assert np.median(gap[both]) < 0.5  # the same town, one step on (loading a state is close, not exact)
+    radius = np.hypot(sim.x - history.ego.center_x[0], sim.y - history.ego.center_y[0])
+    assert np.all(radius[1:, first][sim.valid[1:, first]] < 80.0 + 2.0)  # observed within the sensor range
+    np.testing.assert_array_equal(sim.x[0], log.x[0])  # the expert's track stays the log's
+
+
+def test_a_hard_braking_ego_is_not_rear_ended_by_sumo_followers_where_log_replay_is(town):
+    braked = 0
+    for scenario in read_scenarios(town):
+        if collisions(simulate(scenario, town, "stopped", agents="log")) == 0:
+            continue
+        braked += 1
+        history = simulate(scenario, town, "stopped")  # the stopped planner brakes the ego to a standstill
+        assert collisions(history) == 0, scenario.scenario_id
+        assert np.abs(history.ego.vx[-1]) < 0.1
+    assert braked >= 1  # the town has a scenario where the logged followers drive into the stopped ego
+
+
+def test_same_scenario_same_rows(town, tmp_path):
+    def rows(k: int) -> list[dict]:
+        evaluate(EvalConfig(data=str(town), planner="idm", agents="sumo", limit=2), tmp_path / f"run{k}")
+        with (tmp_path / f"run{k}" / "scenarios.csv").open() as f:
+            return [{c: v for c, v in r.items() if not c.endswith(("_s", "_s_mean"))} for r in csv.DictReader(f)]
+
+    first, second = rows(0), rows(1)
+    assert len(first) == 2 and first == second  # every score, timings aside
+    scenario = next(iter(read_scenarios(town)))
+    a, b = simulate(scenario, town).scenario.agents, simulate(scenario, town).scenario.agents
+    np.testing.assert_array_equal(a.ids, b.ids)
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.valid, b.valid)
+
+
+def test_without_a_saved_state_the_configuration_is_run_to_the_scenario_start(town, tmp_path):
+    copy = tmp_path / "data"
+    shutil.copytree(town, copy)
+    shutil.rmtree(next(copy.glob("networks/*/states")))
+    scenario = next(iter(read_scenarios(copy)))
+    rerun, loaded = simulate(scenario, copy).scenario.agents, simulate(scenario, town).scenario.agents
+    first, n = scenario.current_index + 1, scenario.num_agents
+    both = rerun.valid[1:n, first] & loaded.valid[1:n, first]
+    gap = np.hypot(rerun.x[1:n, first] - loaded.x[1:n, first], rerun.y[1:n, first] - loaded.y[1:n, first])
+    assert both.sum() >= 3 and np.median(gap[both]) < 0.5
+
+
+def test_a_scenario_sumo_cannot_load_is_one_failed_row(town, tmp_path):
+    not_synth = make_scenario(straight_road(), [AgentSpec(x=60, speed=10), AgentSpec(x=30, speed=10)])
+    row = evaluate_scenario(Task(not_synth, "log_replay", simulation=SimulationConfig(agents="sumo")))
+    assert "is not from `gendrive data synth`" in row["error"]
+    # the SUMO files missing: every scenario fails with the reason, the run goes on and writes its files
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    for shard in town.glob("shard-*.arrow"):
+        shutil.copy(shard, bare / shard.name)
+    summary = evaluate(EvalConfig(data=str(bare), planner="log_replay", agents="sumo"), tmp_path / "out")
+    assert summary["scenarios_given"] == 4 and summary["scenarios_errored"] == 4
+    text = (tmp_path / "out" / "scenarios.csv").read_text()
+    assert text.count("SUMO configuration networks/run-00000/town.sumocfg") == 4 and "not found under" in text
+
+
+def test_cli_eval_agents_sumo(town, tmp_path):
+    args = ["eval", "--data", str(town), "--planner", "log_replay", "--agents", "sumo", "--limit", "1", "-j", "1"]
+    result = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "r")])
+    assert result.exit_code == 0, result.output
+    assert "CLS-R (SUMO)" in result.output
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert summary["aggregation"] == "CLS-R (SUMO)" and summary["scenarios_scored"] == 1
