@@ -178,3 +178,20 @@ def test_demo_learning_rate_decay_and_ego_weight_reach_the_training_run(tmp_path
         DemoConfig(lr_decay_every=0)
     with pytest.raises(ValueError, match="ddpo_samples_per_context"):
         DemoConfig(ddpo_scenes=30, ddpo_samples_per_context=4)
+
+
+def test_vlm_judge_options_pass_through_and_its_answers_are_cached_outside_the_judged_store(tmp_path):
+    from gendrive.demo.config import DemoPaths
+    from gendrive.demo.preferences import judge_options
+
+    paths = DemoPaths(tmp_path)
+    config = DemoConfig(judge="vlm", judge_options=("base_url=http://127.0.0.1:9/v1", "model=m", "concurrency=4"))
+    options = judge_options(config, paths)
+    assert options == {
+        "base_url": "http://127.0.0.1:9/v1",
+        "model": "m",
+        "concurrency": 4,
+        "cache_dir": str((tmp_path / "prefs" / "vlm-cache").resolve()),
+    }
+    assert not str(paths.vlm_cache).startswith(str(paths.pref_judged))  # kept when the judge stage is redone
+    assert judge_options(DemoConfig(judge_options=("tie_margin=0.1",)), paths) == {"tie_margin": 0.1}
