@@ -385,9 +385,9 @@ def export(
 
     Examples:
 
-        gendrive train export runs/small10k --name sumo-small-v1 --recipe recipe.json
+        gendrive train export runs/small10k-perturb/checkpoints/step-00008000 --name sumo-small-v2 --recipe recipe.json
 
-        gendrive eval --bench sumo-300 --planner gendrive --checkpoint pretrained:sumo-small-v1 --out runs/eval/pub
+        gendrive eval --bench sumo-300 --planner gendrive --checkpoint pretrained:sumo-small-v2 --out runs/eval/pub
     """
     import json
 

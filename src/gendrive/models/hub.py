@@ -21,7 +21,7 @@ from gendrive.data.errors import ReadError
 
 PREFIX = "pretrained:"
 #: the published base generator the preference and fine-tuning stages start from by default (and the demo shows)
-DEFAULT_PRETRAINED = "sumo-small-v1"
+DEFAULT_PRETRAINED = "sumo-small-v2"
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 WEIGHTS_FILE = "model.safetensors"
 CONFIG_FILE = "config.json"
