@@ -60,10 +60,13 @@ class DemoConfig:
         min_discrepancy: pairs whose ego plans are closer than this on average are dropped [m].
         judge: the judge of the pairs the filters leave (`rules`, `pdm` or `vlm`; `gendrive prefs judge`).
         judge_options: its options as `key=value` (`gendrive prefs judge -o`; vlm: base_url, model, ...).
-        reward_steps: optimizer steps of the scene evaluator (`gendrive train reward --max-steps`, `small` preset).
+        reward_steps: optimizer steps of the scene evaluator (`gendrive train reward --max-steps`, `small` preset);
+            a step of 32 pairs of 32-sample scenes took 1.5 s on the shared 2-core machine (200 steps: 296 s), so
+            60 keeps the evaluator and fine-tuning stages within about 8 minutes there.
         reward_batch: pairs per evaluator step.
         pair_views: judged pairs pictured in the report.
-        ddpo_steps: DDPO fine-tuning steps of the demo's model (the paper's T = 1000).
+        ddpo_steps: DDPO fine-tuning steps of the demo's model (the paper's T = 1000; 3.1 s per step of m = 32
+            measured in the demo, so the paper's schedule would take about 0.9 h with this model).
         ddpo_scenes: m, scenes generated per DDPO step (the paper's 32).
         ddpo_samples_per_context: scenes per context of a DDPO step (m / this contexts per step).
         ddpo_inner: I, policy updates per DDPO step (the paper's 5).
@@ -103,10 +106,10 @@ class DemoConfig:
     min_discrepancy: float = 1.0
     judge: str = "rules"
     judge_options: tuple[str, ...] = ()
-    reward_steps: int = 200
+    reward_steps: int = 60
     reward_batch: int = 32
     pair_views: int = 4
-    ddpo_steps: int = 30
+    ddpo_steps: int = 20
     ddpo_scenes: int = 32
     ddpo_samples_per_context: int = 4
     ddpo_inner: int = 5
