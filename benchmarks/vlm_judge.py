@@ -41,7 +41,7 @@ from gendrive.testing_chat import ChatServer, Reply, user_text
 from gendrive.train.preference_store import CONTEXT, PairRow
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from model_latency import cpu_facts  # the benchmarks' machine-facts helper
+from machine_facts import cpu_facts  # the benchmarks' machine-facts helper
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
