@@ -23,6 +23,17 @@ def test_paper_preset_has_the_papers_sizes():
     assert ModelConfig.small().features == SMALL
 
 
+def test_presets_by_name_and_medium_sits_between_small_and_paper():
+    small, medium, paper = (ModelConfig.preset(name) for name in ("small", "medium", "paper"))
+    assert small == ModelConfig.small() and paper == ModelConfig.paper()
+    assert medium.features == SMALL  # trains on the small presets' caches
+    assert small.d_model < medium.d_model < paper.d_model
+    assert small.encoder_layers < medium.encoder_layers < paper.encoder_layers
+    assert ModelConfig.from_dict(medium.to_dict()) == medium
+    with pytest.raises(ValueError, match="unknown ModelConfig preset 'large'"):
+        ModelConfig.preset("large")
+
+
 def test_overrides_parse_by_field_type_and_reach_nested_fields():
     cfg = apply_overrides(
         ModelConfig.small(),

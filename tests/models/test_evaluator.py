@@ -41,7 +41,7 @@ def test_presets_have_the_papers_depths():
     assert paper.features == ModelConfig.paper().features and small.features == SMALL
     assert EvaluatorConfig.from_dict(small.to_dict()) == small
     assert small.layer_config().features.history_steps == SMALL.future_steps  # the trajectory encoder runs on T_f
-    with pytest.raises(ValueError, match="unknown evaluator config"):
+    with pytest.raises(ValueError, match="unknown EvaluatorConfig preset"):
         EvaluatorConfig.preset("huge")
     with pytest.raises(ValueError, match="not divisible"):
         apply_overrides(small, ["d_model=66"])

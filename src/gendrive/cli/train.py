@@ -29,7 +29,9 @@ _R = RewardArgs()
 def base(
     data: Path = typer.Option(..., "--data", "-d", help="A sample cache (`gendrive data cache`).", exists=True),
     out: Path = typer.Option(Path(_D.out), "--out", "-o", help="Run directory; an existing run is resumed."),
-    config: str = typer.Option(_D.config, "--config", "-c", help="Model preset: small or paper."),
+    config: str = typer.Option(
+        _D.config, "--config", "-c", help="Model preset: small, medium (small's samples, D = 128, 4 + 4 layers), paper."
+    ),
     overrides: list[str] = typer.Option(
         [], "--set", help="Override a model config field, key=value (repeatable; dotted keys for nested fields)."
     ),

@@ -12,16 +12,27 @@ import json
 import types
 import typing
 from dataclasses import dataclass, field
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 from gendrive.features.spec import SMALL, FeatureConfig
 
 T = TypeVar("T")
 
 
+#: the shared layers' sizes of the `small` presets (width, heads, k, relation MLP; `gendrive.features.SMALL` samples)
+SMALL_LAYERS: dict[str, Any] = {
+    "features": SMALL,
+    "d_model": 64,
+    "num_heads": 4,
+    "dropout": 0.0,
+    "knn": 32,
+    "relation_hidden": 64,
+}
+
+
 @dataclass(frozen=True)
-class ModelConfig:
-    """Sizes and constants of the scene encoder, denoiser, dynamics and diffusion schedule.
+class LayerSizes:
+    """Sizes and constants of the layers the generator and the scene evaluator share (`gendrive.models.encoder`).
 
     Defaults are the paper's (§III-F "Model Parameters"); where the paper is silent the value comes from VBD
     (Huang et al. 2024, repository qiaozhijian/VBD, config/VBD.yaml) and says so.
@@ -30,9 +41,6 @@ class ModelConfig:
         features: the sample sizes (N, M, N_p, R, N_a, T_h, T_f and the sampling intervals).
         d_model: D, the hidden width of every token.
         num_heads: attention heads (8 as in VBD's modules.py).
-        encoder_layers: query-centric Transformer encoder layers (6).
-        decoder_layers: denoiser blocks (6), each [agent-future self-attention, agent-scene cross-attention,
-            ego-route cross-attention, MLP].
         mlp_ratio: hidden width of the MLPs as a multiple of D (4, as in VBD).
         dropout: dropout on attention outputs and MLPs (0.1, as in VBD).
         knn: each query-centric token attends to its `knn` nearest scene elements (agents and polylines, by the
@@ -44,6 +52,63 @@ class ModelConfig:
             on every (element, neighbour) pair, (N+M) x knn = 28,800 pairs at paper size, so it is kept narrow.
         relation_wavelengths: (shortest, longest) Fourier wavelength for relative positions [m].
         heading_harmonics: harmonics n of cos(n Δheading), sin(n Δheading) in the relation features.
+        position_scale: positions are divided by this before entering a network [m].
+        speed_scale: speeds are divided by this before entering any network [m/s].
+    """
+
+    features: FeatureConfig = field(default_factory=FeatureConfig)
+    d_model: int = 256
+    num_heads: int = 8
+    mlp_ratio: int = 4
+    dropout: float = 0.1
+    knn: int = 64
+    fourier_bands: int = 8
+    relation_hidden: int = 128
+    relation_wavelengths: tuple[float, float] = (2.0, 400.0)
+    heading_harmonics: int = 3
+    position_scale: float = 20.0
+    speed_scale: float = 10.0
+
+    #: the names `preset` accepts, each a classmethod of the config
+    PRESETS: ClassVar[tuple[str, ...]] = ("paper", "small")
+
+    def __post_init__(self) -> None:
+        if self.d_model % self.num_heads:
+            raise ValueError(f"d_model {self.d_model} is not divisible by num_heads {self.num_heads}")
+        if self.knn < 1:
+            raise ValueError("knn must be positive")
+
+    def layer_sizes(self) -> dict[str, Any]:
+        """This config's `LayerSizes` fields by name."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(LayerSizes)}
+
+    @classmethod
+    def preset(cls: type[L], name: str) -> L:
+        """One of `PRESETS` by name."""
+        if name not in cls.PRESETS:
+            raise ValueError(f"unknown {cls.__name__} preset {name!r}; choose one of {sorted(cls.PRESETS)}")
+        return getattr(cls, name)()
+
+    def to_dict(self) -> dict[str, Any]:
+        return config_to_dict(self)
+
+    @classmethod
+    def from_dict(cls: type[L], data: dict[str, Any]) -> L:
+        return config_from_dict(cls, data)
+
+
+L = TypeVar("L", bound=LayerSizes)
+
+
+@dataclass(frozen=True)
+class ModelConfig(LayerSizes):
+    """Sizes and constants of the scene encoder, denoiser, dynamics and diffusion schedule (and, from
+    `LayerSizes`, of the layers they are built from).
+
+    Attributes:
+        encoder_layers: query-centric Transformer encoder layers (6).
+        decoder_layers: denoiser blocks (6), each [agent-future self-attention, agent-scene cross-attention,
+            ego-route cross-attention, MLP].
         diffusion_steps: K, the number of diffusion steps (10), with the paper's cosine noise schedule.
         cosine_offset: s of the cosine schedule (0.008, Nichol & Dhariwal 2021).
         max_beta: clip of each beta_k (0.999, Nichol & Dhariwal 2021).
@@ -52,24 +117,12 @@ class ModelConfig:
         action_mean: mean of (acceleration [m/s^2], yaw rate [rad/s]) for normalisation (VBD: 0, 0).
         action_std: std of (acceleration [m/s^2], yaw rate [rad/s]) for normalisation (VBD: 1.0, 0.15).
         integration_dt: the dynamics model integrates each held action at this step [s] (0.1).
-        position_scale: rolled-out positions are divided by this before entering the denoiser [m].
-        speed_scale: speeds are divided by this before entering any network [m/s].
         ego_loss_weight: weight of the ego's steps in the Eq. (3) loss relative to the other agents' (1: Eq. (3)
             as the paper writes it, the default; other values are a stated deviation, see `denoising_loss`).
     """
 
-    features: FeatureConfig = field(default_factory=FeatureConfig)
-    d_model: int = 256
-    num_heads: int = 8
     encoder_layers: int = 6
     decoder_layers: int = 6
-    mlp_ratio: int = 4
-    dropout: float = 0.1
-    knn: int = 64
-    fourier_bands: int = 8
-    relation_hidden: int = 128
-    relation_wavelengths: tuple[float, float] = (2.0, 400.0)
-    heading_harmonics: int = 3
     diffusion_steps: int = 10
     cosine_offset: float = 0.008
     max_beta: float = 0.999
@@ -77,13 +130,12 @@ class ModelConfig:
     action_mean: tuple[float, float] = (0.0, 0.0)
     action_std: tuple[float, float] = (1.0, 0.15)
     integration_dt: float = 0.1
-    position_scale: float = 20.0
-    speed_scale: float = 10.0
     ego_loss_weight: float = 1.0
 
+    PRESETS: ClassVar[tuple[str, ...]] = ("paper", "medium", "small")
+
     def __post_init__(self) -> None:
-        if self.d_model % self.num_heads:
-            raise ValueError(f"d_model {self.d_model} is not divisible by num_heads {self.num_heads}")
+        super().__post_init__()
         substeps = self.features.future_interval / self.integration_dt
         if abs(substeps - round(substeps)) > 1e-6 or round(substeps) < 1:
             raise ValueError(
@@ -94,8 +146,8 @@ class ModelConfig:
             raise ValueError("num_predicted (N_a) cannot exceed num_agents (N)")
         if self.ego_loss_weight <= 0:
             raise ValueError(f"ego_loss_weight must be positive, got {self.ego_loss_weight}")
-        if self.diffusion_steps < 1 or self.knn < 1:
-            raise ValueError("diffusion_steps and knn must be positive")
+        if self.diffusion_steps < 1:
+            raise ValueError("diffusion_steps must be positive")
 
     @property
     def substeps(self) -> int:
@@ -108,76 +160,34 @@ class ModelConfig:
         return cls()
 
     @classmethod
+    def medium(cls) -> ModelConfig:
+        """Between `small` and `paper` (not in the paper): `small`'s samples, D = 128, 8 heads, 4 + 4 layers and
+        k = 64 neighbours (2.4 M parameters against small's 0.35 M and paper's 13.7 M)."""
+        return cls(**(SMALL_LAYERS | {"d_model": 128, "num_heads": 8, "knn": 64}), encoder_layers=4, decoder_layers=4)
+
+    @classmethod
     def small(cls) -> ModelConfig:
         """A model that trains on a 2-core CPU in minutes, on `gendrive.features.SMALL` samples."""
-        return cls(
-            features=SMALL,
-            d_model=64,
-            num_heads=4,
-            encoder_layers=2,
-            decoder_layers=2,
-            dropout=0.0,
-            knn=32,
-            relation_hidden=64,
-        )
-
-    @classmethod
-    def preset(cls, name: str) -> ModelConfig:
-        """`paper` or `small`."""
-        presets = {"paper": cls.paper, "small": cls.small}
-        if name not in presets:
-            raise ValueError(f"unknown model config {name!r}; choose one of {sorted(presets)}")
-        return presets[name]()
-
-    def to_dict(self) -> dict[str, Any]:
-        return config_to_dict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> ModelConfig:
-        return config_from_dict(cls, data)
+        return cls(**SMALL_LAYERS, encoder_layers=2, decoder_layers=2)
 
 
 @dataclass(frozen=True)
-class EvaluatorConfig:
+class EvaluatorConfig(LayerSizes):
     """Sizes and constants of the scene evaluator R (§III-B "Scene Evaluator", `gendrive.models.evaluator`).
 
     The paper gives the depths (§III-F: 3 query-centric encoder layers, 3 cross-attention decoder layers); where it
-    is silent the width and the attention constants are the generator's (`ModelConfig`), which the evaluator's
-    layers are built from (`layer_config`).
+    is silent the width and the attention constants are the generator's (`LayerSizes`), which the evaluator's
+    layers are built from (`layer_config`). Its `features` are the sample sizes of the generator whose scenes are
+    scored (N_a, T_f, M, N_p, ...): a trained evaluator takes them from its generator; `position_scale` also sets
+    the units the reconstructed ego positions are predicted in.
 
     Attributes:
-        features: the sample sizes of the generator whose scenes are scored (N_a, T_f, M, N_p, ...); a trained
-            evaluator takes them from its generator.
-        d_model: D, the hidden width of every token.
-        num_heads: attention heads.
         encoder_layers: query-centric encoder layers over the N_a + M tokens of each scene (3).
         decoder_layers: cross-attention layers, the ego's token attending to its scene's N_a + M tokens (3).
-        mlp_ratio: hidden width of the MLPs as a multiple of D.
-        dropout: dropout on attention outputs and MLPs.
-        knn: each encoder token attends to its `knn` nearest scene elements (by their poses at t).
-        fourier_bands: Fourier frequency bands per relative-position coordinate.
-        relation_hidden: hidden width of the relative-pose embedding MLP.
-        relation_wavelengths: (shortest, longest) Fourier wavelength for relative positions [m].
-        heading_harmonics: harmonics n of cos(n Δheading), sin(n Δheading) in the relation features.
-        position_scale: positions are divided by this before entering the network, and the reconstructed ego
-            positions are predicted in these units [m].
-        speed_scale: the same for speeds [m/s].
     """
 
-    features: FeatureConfig = field(default_factory=FeatureConfig)
-    d_model: int = 256
-    num_heads: int = 8
     encoder_layers: int = 3
     decoder_layers: int = 3
-    mlp_ratio: int = 4
-    dropout: float = 0.1
-    knn: int = 64
-    fourier_bands: int = 8
-    relation_hidden: int = 128
-    relation_wavelengths: tuple[float, float] = (2.0, 400.0)
-    heading_harmonics: int = 3
-    position_scale: float = 20.0
-    speed_scale: float = 10.0
 
     def __post_init__(self) -> None:
         if self.encoder_layers < 1 or self.decoder_layers < 1:
@@ -186,22 +196,10 @@ class EvaluatorConfig:
 
     def layer_config(self) -> ModelConfig:
         """The `ModelConfig` the shared layers of `gendrive.models.encoder` are built from, with this config's
-        width, heads, MLP ratio, dropout, k, relation embedding and scales. Its `features.history_steps` is T_f:
-        the evaluator runs the generator's trajectory encoder over the T_f future states of each agent."""
-        return ModelConfig(
-            features=dataclasses.replace(self.features, history_steps=self.features.future_steps),
-            d_model=self.d_model,
-            num_heads=self.num_heads,
-            mlp_ratio=self.mlp_ratio,
-            dropout=self.dropout,
-            knn=self.knn,
-            fourier_bands=self.fourier_bands,
-            relation_hidden=self.relation_hidden,
-            relation_wavelengths=self.relation_wavelengths,
-            heading_harmonics=self.heading_harmonics,
-            position_scale=self.position_scale,
-            speed_scale=self.speed_scale,
-        )
+        `LayerSizes`. Its `features.history_steps` is T_f: the evaluator runs the generator's trajectory encoder
+        over the T_f future states of each agent."""
+        features = dataclasses.replace(self.features, history_steps=self.features.future_steps)
+        return ModelConfig(**(self.layer_sizes() | {"features": features}))
 
     @classmethod
     def paper(cls) -> EvaluatorConfig:
@@ -211,22 +209,7 @@ class EvaluatorConfig:
     @classmethod
     def small(cls) -> EvaluatorConfig:
         """The paper's depths at the small generator's width, on `gendrive.features.SMALL` samples."""
-        return cls(features=SMALL, d_model=64, num_heads=4, dropout=0.0, knn=32, relation_hidden=64)
-
-    @classmethod
-    def preset(cls, name: str) -> EvaluatorConfig:
-        """`paper` or `small`."""
-        presets = {"paper": cls.paper, "small": cls.small}
-        if name not in presets:
-            raise ValueError(f"unknown evaluator config {name!r}; choose one of {sorted(presets)}")
-        return presets[name]()
-
-    def to_dict(self) -> dict[str, Any]:
-        return config_to_dict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> EvaluatorConfig:
-        return config_from_dict(cls, data)
+        return cls(**SMALL_LAYERS)
 
 
 def config_differences(expected: Any, actual: Any) -> list[str]:
