@@ -32,13 +32,11 @@ import numpy as np
 import torch
 
 from gendrive.features import SMALL
-from gendrive.features.sample import SampleBuilder
-from gendrive.models.dynamics import Unicycle, state_from_history
 from gendrive.prefs.judges import PairToJudge, make_judge
 from gendrive.prefs.scene import GeneratedScene
 from gendrive.testing import highway_scene
 from gendrive.testing_chat import ChatServer, Reply, user_text
-from gendrive.train.preference_store import CONTEXT, PairRow
+from gendrive.train.preference_store import PairRow
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine_facts import cpu_facts  # the benchmarks' machine-facts helper
@@ -50,24 +48,11 @@ def random_scene(samples: int = 32, seed: int = 0) -> GeneratedScene:
     """A generated scene of the highway scenario: S samples of random constant actions of every agent."""
     scenario = highway_scene()
     f, step = SMALL, scenario.current_index
-    sample = SampleBuilder(scenario, f).build(step)
     rng = np.random.default_rng(seed)
     actions = np.zeros((samples, f.num_predicted, f.future_steps, 2))
     actions[..., 0] = rng.uniform(-3.0, 2.0, size=(samples, f.num_predicted, 1))  # [m/s^2]
     actions[..., 1] = rng.uniform(-0.08, 0.08, size=(samples, f.num_predicted, 1))  # [rad/s]
-    current = state_from_history(torch.from_numpy(sample["agents"][None, : f.num_predicted]).double())
-    dynamics, acts = Unicycle(f.future_interval, 0.1), torch.from_numpy(actions)[None]
-    states = dynamics.rollout(current[:, None], acts)[0]
-    dense = dynamics.rollout(current[:, None, 0], acts[:, :, 0], dense=True)[0]
-    arrays = {CONTEXT + k: np.asarray(v) for k, v in sample.items()}
-    arrays.update(
-        states=states.float().numpy(),
-        actions=actions.astype(np.float32),
-        ego_dense=dense.float().numpy(),
-        agent_valid=sample["agents_valid"][: f.num_predicted, -1].copy(),
-        anchors=np.zeros((samples, 2), np.float32),
-    )
-    return GeneratedScene(1, f"{scenario.scenario_id}@{step}", step, scenario, arrays, f)
+    return GeneratedScene.from_actions(scenario, step, actions, f)
 
 
 def verdict(body: dict) -> str:

@@ -4,14 +4,10 @@ one sample braking behind it, one driving into it and one leaving the road."""
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from gendrive.features import SMALL
-from gendrive.features.sample import SampleBuilder
-from gendrive.models.dynamics import Unicycle, state_from_history
 from gendrive.prefs.scene import GeneratedScene
 from gendrive.testing import AgentSpec, make_scenario, straight_road
-from gendrive.train.preference_store import CONTEXT
 
 BRAKES, HITS, LEAVES_ROAD = 0, 1, 2
 
@@ -26,7 +22,6 @@ def stopped_car_scene() -> GeneratedScene:
     agents = [AgentSpec(x=60.0, speed=8.0), AgentSpec(x=80.0, speed=0.0), AgentSpec(x=60.0, y=3.5, speed=8.0)]
     scenario = make_scenario(road, agents, route_lanes=[0], scenario_id="stopped-car")
     step = scenario.current_index
-    sample = SampleBuilder(scenario, SMALL).build(step)
     f = SMALL
     ego_actions = np.zeros((3, f.future_steps, 2))
     ego_actions[BRAKES, :, 0] = -4.0  # stopped after 2 s and 8 m (the speed is kept >= 0)
@@ -34,17 +29,4 @@ def stopped_car_scene() -> GeneratedScene:
     ego_actions[LEAVES_ROAD, :4, 1] = -0.25  # then heading 0.5 rad to the right
     actions = np.zeros((3, f.num_predicted, f.future_steps, 2))
     actions[:, 0] = ego_actions
-    current = state_from_history(torch.from_numpy(sample["agents"][None, : f.num_predicted]).float())
-    dynamics = Unicycle(f.future_interval, 0.1)
-    acts = torch.from_numpy(actions)
-    states = dynamics.rollout(current[:, None].double(), acts[None])[0]
-    dense = dynamics.rollout(current[:, None, 0].double(), acts[None, :, 0], dense=True)[0]
-    arrays = {CONTEXT + k: np.asarray(v) for k, v in sample.items()}
-    arrays.update(
-        states=states.float().numpy(),
-        actions=actions.astype(np.float32),
-        ego_dense=dense.float().numpy(),
-        agent_valid=sample["agents_valid"][: f.num_predicted, -1].copy(),
-        anchors=np.zeros((3, 2), np.float32),
-    )
-    return GeneratedScene(1, f"stopped-car@{step}", step, scenario, arrays, SMALL)
+    return GeneratedScene.from_actions(scenario, step, actions, SMALL)

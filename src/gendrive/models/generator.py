@@ -27,7 +27,7 @@ from gendrive.features.spec import FutureFeature
 from gendrive.models.config import ModelConfig
 from gendrive.models.denoiser import Denoiser
 from gendrive.models.diffusion import DiffusionSchedule
-from gendrive.models.dynamics import state_from_history
+from gendrive.models.dynamics import Unicycle, state_from_history
 from gendrive.models.encoder import SceneEncoder
 from gendrive.models.frames import wrap_angle
 
@@ -96,6 +96,29 @@ class Generation:
     def ego_plan(self) -> Tensor:
         """(B, S, T_f, 4) the ego's generated states (x, y, heading, speed) in the ego frame."""
         return self.states[:, :, 0]
+
+    @classmethod
+    def from_actions(
+        cls,
+        dynamics: Unicycle,
+        current: Tensor,
+        actions: Tensor,
+        agent_valid: Tensor,
+        chain: Tensor | None = None,
+        log_probs: Tensor | None = None,
+    ) -> Generation:
+        """The scenes that joint actions lead to: x_0 = f(a_0) from the agents' states at t, and the ego's dense plans.
+
+        Args:
+            dynamics: the dynamics model f.
+            current: (B, N_a, 4) the agents' states at t, ego frame.
+            actions: (B, S, N_a, T_f, 2) joint actions a_0 [m/s^2, rad/s].
+            agent_valid: (B, N_a) bool, the real agents.
+            chain, log_probs: as the attributes (None unless the sampler returned them).
+        """
+        states = dynamics.rollout(current.unsqueeze(1), actions)
+        ego_dense = dynamics.rollout(current[:, None, 0], actions[:, :, 0], dense=True)
+        return cls(actions, states, agent_valid, ego_dense, chain, log_probs)
 
 
 def denoising_loss(pred_states: Tensor, future: Tensor, mask: Tensor, ego_weight: float = 1.0) -> Tensor:
@@ -234,9 +257,9 @@ class GenDrive(nn.Module):
                 log_prob_mask=log_prob_mask,
             )
             actions = self.scaler.unnormalize(out.sample)
-            states = self.dynamics.rollout(current.unsqueeze(1), actions)
-            ego_dense = self.dynamics.rollout(current[:, None, 0], actions[:, :, 0], dense=True)
-        return Generation(actions, states, encoding.valid[:, :N], ego_dense, out.chain, out.log_probs)
+            return Generation.from_actions(
+                self.dynamics, current, actions, encoding.valid[:, :N], out.chain, out.log_probs
+            )
 
     def save_pretrained(self, directory: str | Path, extra_config: dict[str, Any] | None = None) -> None:
         """Write `model.safetensors` and `config.json` ({"model": ..., **extra_config}) into `directory`."""

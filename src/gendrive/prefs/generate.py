@@ -40,7 +40,7 @@ from gendrive.prefs.jobs import error_text, run_tasks
 from gendrive.prefs.scenarios import scenario_payloads
 from gendrive.sim.bench import default_root, read_benchmark
 from gendrive.sim.bench.manifest import MANIFEST_FILE
-from gendrive.train.preference_store import CONTEXT, PreferenceStore, write_scene_file
+from gendrive.train.preference_store import PreferenceStore, scene_arrays, write_scene_file
 
 
 @dataclass(frozen=True)
@@ -196,14 +196,8 @@ def generate_worker(task: GenerateTask) -> dict[str, Any]:
         g = task.guidance
         generator = plan_generator(task.seed, task.scenario_id, task.step)
         scenes = guided_generate(model, batch, goals, generator, g.scale, g.iterations, g.steps)
-        arrays = {CONTEXT + k: v[0] for k, v in sample.items()}
-        arrays.update(
-            states=scenes.states[0].float().cpu().numpy(),
-            actions=scenes.actions[0].float().cpu().numpy(),
-            ego_dense=scenes.ego_dense[0].float().cpu().numpy(),
-            agent_valid=scenes.agent_valid[0].cpu().numpy(),
-            anchors=np.asarray(task.goals, np.float32),
-        )
+        arrays = scene_arrays({k: v[0] for k, v in sample.items()}, scenes, 0)
+        arrays["anchors"] = np.asarray(task.goals, np.float32)
         sha = write_scene_file(task.file, arrays)
         stats = scene_stats(arrays["states"], np.asarray(task.goals, np.float64))
         return {"key": task.key, "sha256": sha, "stats": stats, "num_samples": len(task.goals)}

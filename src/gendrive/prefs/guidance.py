@@ -124,6 +124,4 @@ def guided_generate(
             guidance_scale=scale,
         )
         actions = model.scaler.unnormalize(out.sample)
-        states = model.dynamics.rollout(current.unsqueeze(1), actions)
-        ego_dense = model.dynamics.rollout(current[:, None, 0], actions[:, :, 0], dense=True)
-    return Generation(actions, states, encoding.valid[:, :num_predicted], ego_dense)
+        return Generation.from_actions(model.dynamics, current, actions, encoding.valid[:, :num_predicted])

@@ -32,7 +32,7 @@ from gendrive.prefs.judges import RulesJudge, rules_scores
 from gendrive.prefs.scene import GeneratedScene
 from gendrive.sim.rewards import RewardContext, ScenarioStore, register_reward
 from gendrive.train.ddpo import SAMPLE_INDEX
-from gendrive.train.preference_store import CONTEXT
+from gendrive.train.preference_store import scene_arrays
 
 #: the reward's name (`--reward rules`), the judge's
 NAME = RulesJudge.name
@@ -71,13 +71,7 @@ class RulesReward:
         index = int(batch[SAMPLE_INDEX][row])
         info = self.samples.sample_info(index)
         scenario, map_index = self._scenario(info["scenario_id"])
-        arrays = {CONTEXT + k: v[row].cpu().numpy() for k, v in batch.items() if k != SAMPLE_INDEX}
-        arrays.update(
-            states=scenes.states[row].float().cpu().numpy(),
-            actions=scenes.actions[row].float().cpu().numpy(),
-            ego_dense=scenes.ego_dense[row].float().cpu().numpy(),
-            agent_valid=scenes.agent_valid[row].cpu().numpy(),
-        )
+        arrays = scene_arrays({k: v[row].cpu().numpy() for k, v in batch.items() if k != SAMPLE_INDEX}, scenes, row)
         step = int(info["step"])
         key = scene_key(info["scenario_id"], step)
         return GeneratedScene(index, key, step, scenario, arrays, self.samples.config), map_index

@@ -24,15 +24,17 @@ from gendrive.control.vehicle import VehicleParameters, pacifica
 from gendrive.data.roadmap import TrafficLights
 from gendrive.data.scenario import AgentTracks, Scenario
 from gendrive.features.frames import heading_to_global, to_global
+from gendrive.features.sample import SampleBuilder
 from gendrive.features.spec import AgentFeature, FeatureConfig, FutureFeature
 from gendrive.geometry.angles import unwrap_angle
 from gendrive.geometry.boxes import box_corners
 from gendrive.models.dynamics import Unicycle, state_from_history
+from gendrive.models.generator import Generation
 from gendrive.planning.base import PlannerInput
 from gendrive.planning.ego_plans import ego_plans_to_trajectories
 from gendrive.sim.history import SimulationHistory
 from gendrive.sim.simulator import initial_ego_state, observe
-from gendrive.train.preference_store import CONTEXT
+from gendrive.train.preference_store import CONTEXT, scene_arrays
 
 
 @dataclass(frozen=True, eq=False)
@@ -54,6 +56,30 @@ class GeneratedScene:
     scenario: Scenario
     arrays: dict[str, np.ndarray]
     config: FeatureConfig
+
+    @classmethod
+    def from_actions(
+        cls, scenario: Scenario, step: int, actions: np.ndarray, config: FeatureConfig, dt: float = 0.1
+    ) -> GeneratedScene:
+        """A scene made from given joint actions instead of a generator (tests, examples, benchmarks of judges).
+
+        Args:
+            scenario: the recording; the context is its sample at `step` (`gendrive.features.SampleBuilder`).
+            step: the scenario step of the sample time t.
+            actions: (S, N_a, T_f, 2) joint actions [m/s^2, rad/s], the ego first, rolled out by the dynamics
+                model f (`gendrive.models.dynamics.Unicycle`) at `dt` as a generator's are.
+            config: the sample sizes.
+            dt: f's integration step [s].
+        """
+        sample = SampleBuilder(scenario, config).build(step)
+        n = config.num_predicted
+        current = state_from_history(torch.from_numpy(sample["agents"][None, :n]).double())
+        valid = torch.from_numpy(sample["agents_valid"][None, :n, -1].copy())
+        acts = torch.from_numpy(np.asarray(actions, np.float64))[None]
+        scenes = Generation.from_actions(Unicycle(config.future_interval, dt), current, acts, valid)
+        arrays = scene_arrays(sample, scenes, 0)
+        arrays["anchors"] = np.zeros((len(actions), 2), np.float32)
+        return cls(1, f"{scenario.scenario_id}@{step}", step, scenario, arrays, config)
 
     def context(self, key: str) -> np.ndarray:
         """The context sample's array `key` (a `gendrive.features.spec` key, no batch axis)."""

@@ -47,6 +47,7 @@ import numpy as np
 
 from gendrive.data.errors import ReadError
 from gendrive.features.spec import FeatureConfig
+from gendrive.models.generator import Generation
 
 KIND = "gendrive preference store"
 FORMAT_VERSION = 1
@@ -69,6 +70,20 @@ SCENE_ARRAYS = {
     "agent_valid": "(N_a,) bool: which generated agents are real (the rest is padding)",
     "anchors": "(S, 2) float32 the goal (x, y) [m] sample j was guided towards, ego frame",
 }
+
+
+def scene_arrays(context: dict[str, np.ndarray], scenes: Generation, row: int) -> dict[str, np.ndarray]:
+    """A scene file's arrays (all of `SCENE_ARRAYS` but `anchors`): context `row`'s sample (the
+    `gendrive.features.spec` keys, without a batch axis) under `CONTEXT` and its S generated futures, as numpy."""
+    arrays = {CONTEXT + k: np.asarray(v) for k, v in context.items()}
+    arrays.update(
+        states=scenes.states[row].float().cpu().numpy(),
+        actions=scenes.actions[row].float().cpu().numpy(),
+        ego_dense=scenes.ego_dense[row].float().cpu().numpy(),
+        agent_valid=scenes.agent_valid[row].cpu().numpy(),
+    )
+    return arrays
+
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
