@@ -57,8 +57,10 @@ def test_a_pair_the_judge_cannot_score_is_failed_with_a_reason():
 
 def test_judges_are_chosen_by_name(monkeypatch):
     monkeypatch.setattr(judges, "JUDGES", dict(judges.JUDGES))  # the registration below stays in this test
-    with pytest.raises(ValueError, match="unknown judge 'gpt'; choose one of pdm, rules"):
+    with pytest.raises(ValueError, match="unknown judge 'gpt'; choose one of human, pdm, rules"):
         make_judge("gpt")
+    with pytest.raises(ValueError, match=r"judge 'human' is people .* run `gendrive prefs label STORE"):
+        make_judge("human")
     with pytest.raises(ValueError, match="does not take these options"):
         make_judge("rules", temperature=0.0)
 

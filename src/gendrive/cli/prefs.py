@@ -193,7 +193,10 @@ def pairs(
 def judge(
     store: Path = typer.Argument(..., help="Preference store folder.", exists=True),
     name: str = typer.Option(
-        "rules", "--judge", help="Judge: rules (nuPlan sub-scores), pdm (PDM-Closed's scorer) or vlm (a chat endpoint)."
+        "rules",
+        "--judge",
+        help="Judge: rules (nuPlan sub-scores), pdm (PDM-Closed's scorer) or vlm (a chat endpoint); people (human) "
+        "label with `gendrive prefs label`.",
     ),
     tie_margin: float = typer.Option(
         None, "--tie-margin", min=0.0, help="rules, pdm: score differences up to this are ties [0.05]."

@@ -4,7 +4,8 @@ A judge answers `judge(pairs) -> labels`: for each `PairToJudge` (the pair's row
 `gendrive.train.preference_store.Label`: 'A', 'B', 'tie', or 'failed' with a reason (never a guess). A judge
 is built once per worker process with its options (`make_judge(name, **options)`) and may be handed pairs of
 several scenes at once. New judges (a VLM, people) subclass `Judge` and `register_judge` themselves; those in
-modules of their own are listed in `JUDGE_MODULES` (`vlm`: `gendrive.prefs.vlm`), imported on first use.
+modules of their own are listed in `JUDGE_MODULES` (`vlm`: `gendrive.prefs.vlm`), imported on first use; people
+(`human`) label on the page of `gendrive prefs label`, and asking for them here says so (`PEOPLE_JUDGES`).
 
 Two judges score each side of a pair on its own and compare the scores (`ScoreJudge`: each sample a pair refers to
 is scored once per call; |score A - score B| <= `tie_margin` is a tie):
@@ -168,6 +169,8 @@ class PDMJudge(ScoreJudge):
 JUDGES: dict[str, type[Judge]] = {"rules": RulesJudge, "pdm": PDMJudge}
 #: judges in modules of their own (heavier imports), imported when first asked for by name
 JUDGE_MODULES = {"vlm": "gendrive.prefs.vlm"}
+#: judges that are people, not code: where their labels come from (they go to the store as this judge's labels)
+PEOPLE_JUDGES = {"human": "`gendrive prefs label STORE --labeller NAME` (the page of `gendrive.prefs.label_server`)"}
 
 
 def register_judge(judge: type[Judge]) -> type[Judge]:
@@ -184,10 +187,17 @@ def make_judge(name: str, **options: Any) -> Judge:
     Raises:
         ValueError: an unknown name, or an option the judge does not take.
     """
+    if name in PEOPLE_JUDGES:
+        raise ValueError(
+            f"judge {name!r} is people labelling pairs on a web page, not a program: run {PEOPLE_JUDGES[name]}; "
+            f"their labels are then in the store as judge {name!r} (`gendrive prefs info`, `gendrive train reward "
+            f"--judge {name}`)"
+        )
     if name not in JUDGES and name in JUDGE_MODULES:
         importlib.import_module(JUDGE_MODULES[name])  # registers itself
     if name not in JUDGES:
-        raise ValueError(f"unknown judge {name!r}; choose one of {', '.join(sorted({*JUDGES, *JUDGE_MODULES}))}")
+        known = sorted({*JUDGES, *JUDGE_MODULES, *PEOPLE_JUDGES})
+        raise ValueError(f"unknown judge {name!r}; choose one of {', '.join(known)}")
     try:
         return JUDGES[name](**options)
     except TypeError as exc:
