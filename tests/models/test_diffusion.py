@@ -89,6 +89,24 @@ def test_last_step_is_deterministic_unless_a_minimum_std_is_set():
     torch.testing.assert_close(noisy.log_prob, expected)
 
 
+def test_temperature_scales_the_step_noise_and_zero_takes_the_mean():
+    sched = DiffusionSchedule(num_steps=10)
+    pred, ak = torch.randn(1, 2, 3, 4, 2), torch.randn(1, 2, 3, 4, 2)
+    exact = sched.step(pred, 5, ak, generator=torch.Generator().manual_seed(3))
+    half = sched.step(pred, 5, ak, generator=torch.Generator().manual_seed(3), temperature=0.5)
+    torch.testing.assert_close(half.std, 0.5 * exact.std)
+    torch.testing.assert_close(half.prev_sample - half.mean, 0.5 * (exact.prev_sample - exact.mean))  # same noise
+    expected = gaussian_log_prob(half.prev_sample, half.mean, half.std).sum(dim=(-3, -2, -1))
+    torch.testing.assert_close(half.log_prob, expected)  # the log-probability of what was drawn
+    cold = sched.step(pred, 5, ak, generator=torch.Generator().manual_seed(4), temperature=0.0)
+    torch.testing.assert_close(cold.prev_sample, cold.mean)
+    a, b = (
+        sched.sample(lambda a, k: torch.tanh(a), (1, 2, 3, 4, 2), torch.Generator().manual_seed(s), temperature=0.0)
+        for s in (0, 1)
+    )
+    assert not torch.allclose(a.sample, b.sample)  # a_K still differs between seeds
+
+
 def test_per_scene_noise_levels_match_scalar_levels_row_by_row():
     sched = DiffusionSchedule(num_steps=10)
     a0, noise = torch.randn(3, 2, 4, 2), torch.randn(3, 2, 4, 2)

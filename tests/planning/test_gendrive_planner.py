@@ -140,6 +140,20 @@ def test_scenario_noise_draws_the_same_noise_at_every_step_and_step_noise_does_n
         GenDrivePlanner(checkpoint, noise="episode")
 
 
+def test_temperature_zero_plans_the_chains_means_and_is_checked(checkpoint, scene):
+    planners = {t: GenDrivePlanner(checkpoint, samples=4, temperature=t) for t in (1.0, 0.0)}
+    for planner in planners.values():
+        planner.initialize(scene)
+    sample = planners[1.0].featurizer.featurize(scene)
+    exact, cold = (planners[t].generate(sample, "two-lanes", 10).states for t in (1.0, 0.0))
+    assert not torch.allclose(exact, cold)
+    spread = {t: s[0, :, 0].std(dim=0).mean() for t, s in ((1.0, exact), (0.0, cold))}  # ego across the 4 samples
+    assert spread[0.0] < spread[1.0]
+    assert planners[0.0].config.to_dict()["temperature"] == 0.0
+    with pytest.raises(ValueError, match="temperature must be >= 0"):
+        GenDrivePlanner(checkpoint, temperature=-0.5)
+
+
 def test_pdm_selection_returns_the_best_scored_plan(checkpoint, scene):
     planner = GenDrivePlanner(checkpoint, samples=8, select="pdm")
     trajectory = first_plan(planner, scene)

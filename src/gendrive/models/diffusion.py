@@ -175,6 +175,7 @@ class DiffusionSchedule(nn.Module):
         guidance_scale: float = 1.0,
         min_std: float = 0.0,
         log_prob_mask: Tensor | None = None,
+        temperature: float = 1.0,
     ) -> StepOutput:
         """One reverse step of Eqs. (1)-(2), with the log-probability of the transition.
 
@@ -190,6 +191,8 @@ class DiffusionSchedule(nn.Module):
                 then deterministic, a_0 = μ_1 = â_0, and its log-probability is 0 by convention).
             log_prob_mask: bool, broadcastable to `sample`: which elements count in `log_prob` (e.g. the ego's
                 actions only, as in Eq. (6)); None counts all.
+            temperature: τ, multiplies the step's standard deviation (1: Eq. (2) exactly; τ < 1 is low-temperature
+                sampling, a deviation from the paper for planning: a_{k-1} ~ N(μ_k, τ² σ²_k), `log_prob` under it).
 
         Returns:
             `StepOutput`; `log_prob` is summed over the last three axes (N_a, T_f, 2).
@@ -203,7 +206,7 @@ class DiffusionSchedule(nn.Module):
                 probe = mean.detach().requires_grad_(True)
                 grad = torch.autograd.grad(guidance(probe).sum(), probe)[0]
             mean = mean - guidance_scale * variance * grad
-        std = variance.sqrt()
+        std = variance.sqrt() * temperature
         if prev_sample is None:
             noise = torch.randn(sample.shape, generator=generator, device=_device(generator, sample.device))
             prev_sample = mean + std * noise.to(device=sample.device, dtype=sample.dtype)
@@ -223,6 +226,7 @@ class DiffusionSchedule(nn.Module):
         min_std: float = 0.0,
         return_chain: bool = False,
         log_prob_mask: Tensor | None = None,
+        temperature: float = 1.0,
     ) -> SampleOutput:
         """Run the reverse chain from a_K ~ N(0, I) to a_0.
 
@@ -231,7 +235,8 @@ class DiffusionSchedule(nn.Module):
             shape: (..., N_a, T_f, 2), e.g. (B, S, N_a, T_f, 2) for S scenes per encoding.
             generator: the single source of randomness (a_K and every step's noise), for reproducible samples.
             device: where the samples live (the noise is drawn on the generator's device, then moved).
-            guidance, guidance_scale, min_std, log_prob_mask: passed to every `step`.
+            guidance, guidance_scale, min_std, log_prob_mask, temperature: passed to every `step` (a_K ~ N(0, I)
+                whatever the temperature).
             return_chain: also return every a_k and every step's log-probability (DDPO's rollouts).
 
         Returns:
@@ -241,7 +246,16 @@ class DiffusionSchedule(nn.Module):
         chain, log_probs = [sample], []
         for k in self.timesteps:
             out = self.step(
-                denoise(sample, k), k, sample, generator, None, guidance, guidance_scale, min_std, log_prob_mask
+                denoise(sample, k),
+                k,
+                sample,
+                generator,
+                None,
+                guidance,
+                guidance_scale,
+                min_std,
+                log_prob_mask,
+                temperature,
             )
             sample = out.prev_sample
             if return_chain:

@@ -214,6 +214,7 @@ class GenDrive(nn.Module):
         min_std: float = 0.0,
         return_chain: bool = False,
         log_prob_mask: Tensor | None = None,
+        temperature: float = 1.0,
     ) -> Generation:
         """Generate `num_samples` future scenes per sample: the encoder runs once, the S samples in one batch.
 
@@ -230,6 +231,7 @@ class GenDrive(nn.Module):
             return_chain: also return a_K ... a_0 and the step log-probabilities.
             log_prob_mask: which actions count in the log-probabilities, bool broadcastable to (B, S, N_a, T_f, 2)
                 (e.g. the ego's only, as in Eq. (6)); None counts every agent's.
+            temperature: τ, scales every reverse step's noise (`DiffusionSchedule.step`; 1: exact samples).
 
         Returns:
             `Generation`.
@@ -255,6 +257,7 @@ class GenDrive(nn.Module):
                 min_std=min_std,
                 return_chain=return_chain,
                 log_prob_mask=log_prob_mask,
+                temperature=temperature,
             )
             actions = self.scaler.unnormalize(out.sample)
             return Generation.from_actions(

@@ -66,6 +66,8 @@ class GenDrivePlannerConfig:
             scenario, see the module docstring).
         evaluator: the scene evaluator of `select=learned` (a `gendrive train reward` run or checkpoint, or
             `pretrained:NAME`), trained on scenes of a generator with this checkpoint's config.
+        temperature: τ, scales the noise of every reverse step (1, the default: exact samples of the model; τ < 1,
+            low-temperature sampling, is not in the paper; `gendrive.models.diffusion.DiffusionSchedule.step`).
     """
 
     checkpoint: str
@@ -76,6 +78,7 @@ class GenDrivePlannerConfig:
     threads: int | None = None
     noise: str = "step"
     evaluator: str | None = None
+    temperature: float = 1.0
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -164,6 +167,7 @@ class GenDrivePlanner(Planner):
         noise: str = "step",
         select: str = "pdm",
         evaluator: str | Path | None = None,
+        temperature: float = 1.0,
         **_: Any,
     ) -> Path:
         """Check the options that need no model, before any simulation (`gendrive eval` calls this first); the
@@ -173,9 +177,10 @@ class GenDrivePlanner(Planner):
             The checkpoint directory (`resolve_checkpoint`).
 
         Raises:
-            ValueError: no checkpoint, `samples` < 1, an unknown `noise` or `select`, `select=learned` without an
-                evaluator or an evaluator for another rule, an evaluator trained for another generator config (the
-                message lists the differing fields); `ReadError` (a ValueError): no checkpoint or evaluator there.
+            ValueError: no checkpoint, `samples` < 1, a negative `temperature`, an unknown `noise` or `select`,
+                `select=learned` without an evaluator or an evaluator for another rule, an evaluator trained for
+                another generator config (the message lists the differing fields); `ReadError` (a ValueError): no
+                checkpoint or evaluator there.
         """
         if checkpoint is None:
             raise ValueError("the gendrive planner needs a checkpoint (a run directory or a checkpoint directory)")
@@ -183,6 +188,8 @@ class GenDrivePlanner(Planner):
             raise ValueError(f"samples must be >= 1, got {samples}")
         if noise not in NOISE_MODES:
             raise ValueError(f"noise must be one of {', '.join(NOISE_MODES)}, got {noise!r}")
+        if not float(temperature) >= 0:
+            raise ValueError(f"temperature must be >= 0, got {temperature!r}")
         check_rule(select, evaluator)
         path = resolve_checkpoint(checkpoint)
         if evaluator is not None:
@@ -199,8 +206,11 @@ class GenDrivePlanner(Planner):
         threads: int | None = None,
         noise: str = "step",
         evaluator: str | Path | None = None,
+        temperature: float = 1.0,
     ) -> None:
-        self.checkpoint = self.validate_options(checkpoint, samples, noise=noise, select=select, evaluator=evaluator)
+        self.checkpoint = self.validate_options(
+            checkpoint, samples, noise=noise, select=select, evaluator=evaluator, temperature=temperature
+        )
         self.config = GenDrivePlannerConfig(
             str(checkpoint),
             int(samples),
@@ -210,6 +220,7 @@ class GenDrivePlanner(Planner):
             threads,
             noise,
             None if evaluator is None else str(evaluator),
+            float(temperature),
         )
         if threads is None and multiprocessing.parent_process() is not None:
             threads = 1  # worker processes run one planner per core: more threads oversubscribe the CPU
@@ -240,7 +251,9 @@ class GenDrivePlanner(Planner):
     def generate(self, sample: ObservationSample, scenario_id: str, step: int) -> Generation:
         """Stages 2-4: encode once, sample S joint futures in one batch, roll them out through f."""
         generator = plan_generator(self.config.seed, scenario_id, step if self.config.noise == "step" else None)
-        return self.model.generate(sample.batch, num_samples=self.config.samples, generator=generator)
+        return self.model.generate(
+            sample.batch, num_samples=self.config.samples, generator=generator, temperature=self.config.temperature
+        )
 
     def plan(self, planner_input: PlannerInput) -> Trajectory:
         observation, ego, now = planner_input.scenario, planner_input.ego_state, planner_input.time_s
