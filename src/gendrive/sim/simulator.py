@@ -27,7 +27,7 @@ from gendrive.control.state import EgoState, stack_states
 from gendrive.control.trajectory import Trajectory
 from gendrive.data.scenario import AgentTracks, Scenario
 from gendrive.planning.base import MIN_PLAN_HORIZON_S, Planner, PlannerInput
-from gendrive.sim.agents import AGENT_MODELS, open_agents
+from gendrive.sim.agents import AGENT_MODELS, SUMO_BACKENDS, open_agents
 from gendrive.sim.history import SimulationHistory
 
 NO_FUTURE = "no future to simulate"  # why a history-only scene (e.g. a test-split file) cannot be simulated
@@ -54,6 +54,8 @@ class SimulationConfig:
             (SUMO drives the vehicles and pedestrians of a `gendrive data synth` scenario).
         sumo_roots: folders the SUMO files of synthetic scenarios are found under (`sumo`: their dataset's folder,
             a benchmark's `scenarios/`), absolute.
+        sumo_backend: how SUMO is driven (`sumo`): `auto` (libsumo where it can be used, else TraCI), `libsumo` or
+            `traci` (`gendrive.sim.agents.sumo_link`): the same SUMO, the same trajectories.
     """
 
     replan_interval_s: float = 1.0
@@ -61,10 +63,13 @@ class SimulationConfig:
     vehicle: VehicleParameters = field(default_factory=pacifica)
     agents: str = "log"
     sumo_roots: tuple[str, ...] = ()
+    sumo_backend: str = "auto"
 
     def __post_init__(self) -> None:
         if self.agents not in AGENT_MODELS:
             raise ValueError(f"agents must be one of {', '.join(AGENT_MODELS)}, got {self.agents!r}")
+        if self.sumo_backend not in SUMO_BACKENDS:
+            raise ValueError(f"sumo_backend must be one of {', '.join(SUMO_BACKENDS)}, got {self.sumo_backend!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -135,7 +140,7 @@ class Simulator:
         planner.initialize(scenario if planner.uses_log_future else observe(scenario, start, stack_states([ego])))
         states, plans, plan_times = [ego], [], []
         trajectory: Trajectory | None = None
-        with open_agents(cfg.agents, scenario, cfg.vehicle, cfg.sumo_roots) as agents:
+        with open_agents(cfg.agents, scenario, cfg.vehicle, cfg.sumo_roots, cfg.sumo_backend) as agents:
             for step in range(start, end + 1):
                 if (step - start) % every == 0:
                     past = stack_states(states)

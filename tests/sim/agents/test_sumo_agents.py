@@ -5,7 +5,9 @@ from __future__ import annotations
 import csv
 import gzip
 import json
+import logging
 import shutil
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +17,10 @@ from typer.testing import CliRunner
 from gendrive.cli.main import app
 from gendrive.data import read_scenarios
 from gendrive.data.synth import SynthConfig, synthesize
+from gendrive.data.synth.sumo import SumoError
 from gendrive.planning import get_planner
+from gendrive.sim.agents import SumoAgents, SumoAgentsConfig, sumo_link
+from gendrive.sim.agents.sumo_link import libsumo_problem
 from gendrive.sim.evaluate import EvalConfig, Task, evaluate, evaluate_scenario
 from gendrive.sim.metrics import MetricContext, run_metrics
 from gendrive.sim.simulator import SimulationConfig, Simulator
@@ -30,8 +35,8 @@ def town(tmp_path_factory) -> Path:
     return path
 
 
-def simulate(scenario, root: Path, planner: str = "log_replay", agents: str = "sumo"):
-    config = SimulationConfig(agents=agents, tracker="lqr", sumo_roots=(str(root),))
+def simulate(scenario, root: Path, planner: str = "log_replay", agents: str = "sumo", backend: str = "auto"):
+    config = SimulationConfig(agents=agents, tracker="lqr", sumo_roots=(str(root),), sumo_backend=backend)
     return Simulator(config).run(scenario, get_planner(planner))
 
 
@@ -100,10 +105,7 @@ def test_same_scenario_same_rows(town, tmp_path):
     first, second = rows(0), rows(1)
     assert len(first) == 2 and first == second  # every score, timings aside
     scenario = next(iter(read_scenarios(town)))
-    a, b = simulate(scenario, town).scenario.agents, simulate(scenario, town).scenario.agents
-    np.testing.assert_array_equal(a.ids, b.ids)
-    np.testing.assert_array_equal(a.x, b.x)
-    np.testing.assert_array_equal(a.valid, b.valid)
+    assert_same_tracks(simulate(scenario, town).scenario.agents, simulate(scenario, town).scenario.agents)
 
 
 def test_without_a_saved_state_the_configuration_is_run_to_the_scenario_start(town, tmp_path):
@@ -140,3 +142,63 @@ def test_cli_eval_agents_sumo(town, tmp_path):
     assert "CLS-R (SUMO)" in result.output
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert summary["aggregation"] == "CLS-R (SUMO)" and summary["scenarios_scored"] == 1
+
+
+def assert_same_tracks(a, b) -> None:
+    for name in ("ids", "types", "x", "y", "heading", "vx", "vy", "length", "width", "valid"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+def test_libsumo_and_traci_give_the_same_trajectories(town):
+    if why := libsumo_problem():
+        pytest.skip(f"libsumo cannot be used here: {why}")
+    for scenario in list(read_scenarios(town))[:2]:
+        traci, libsumo = simulate(scenario, town, backend="traci"), simulate(scenario, town, backend="libsumo")
+        assert_same_tracks(traci.scenario.agents, libsumo.scenario.agents)
+        np.testing.assert_array_equal(traci.ego.center_x, libsumo.ego.center_x)
+
+
+@pytest.fixture
+def no_libsumo(monkeypatch):
+    """libsumo made unimportable in this process (None in sys.modules) for one test, its cached probe reset."""
+    monkeypatch.setitem(sys.modules, "libsumo", None)
+    sumo_link._libsumo.cache_clear()
+    sumo_link._log_fallback.cache_clear()
+    yield
+    sumo_link._libsumo.cache_clear()
+    sumo_link._log_fallback.cache_clear()
+
+
+def test_without_libsumo_traci_drives_sumo_and_a_log_line_says_why(town, no_libsumo, caplog):
+    scenario = next(iter(read_scenarios(town)))
+    with caplog.at_level(logging.WARNING, logger=sumo_link.__name__):
+        history = simulate(scenario, town)
+    (line,) = [r.getMessage() for r in caplog.records if r.name == sumo_link.__name__]
+    assert "runs over TraCI" in line and "libsumo is not importable" in line and "pip install libsumo==" in line
+    assert history.scenario.agents.valid[:, scenario.current_index + 1 :].any()
+    with pytest.raises(SumoError, match="libsumo SUMO backend cannot be used: libsumo is not importable"):
+        simulate(scenario, town, backend="libsumo")
+
+
+def test_a_second_simulation_beside_a_running_libsumo_one_goes_over_traci(town, caplog):
+    if why := libsumo_problem():
+        pytest.skip(f"libsumo cannot be used here: {why}")
+    scenario = next(iter(read_scenarios(town)))
+    vehicle = SimulationConfig().vehicle
+    first = SumoAgents(scenario, (str(town),), vehicle)
+    try:
+        assert first.link.backend == "libsumo"
+        with caplog.at_level(logging.WARNING, logger=sumo_link.__name__):
+            second = SumoAgents(scenario, (str(town),), vehicle)
+        second.close()
+        assert second.link.backend == "traci" and "one per process" in caplog.text
+        with pytest.raises(SumoError, match="already runs a simulation"):
+            SumoAgents(scenario, (str(town),), vehicle, SumoAgentsConfig(backend="libsumo"))
+    finally:
+        first.close()
+    assert libsumo_problem() == ""  # closed: the next simulation may use it again
+
+
+def test_an_unknown_sumo_backend_is_refused():
+    with pytest.raises(ValueError, match="sumo_backend must be one of auto, libsumo, traci"):
+        SimulationConfig(agents="sumo", sumo_backend="socket")

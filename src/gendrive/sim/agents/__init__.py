@@ -5,9 +5,11 @@ from gendrive.sim.agents.idm_agents import IDMAgents, IDMAgentsConfig
 from gendrive.sim.agents.modes import AGENT_MODELS, open_agents
 from gendrive.sim.agents.paths import AgentPaths, logged_paths
 from gendrive.sim.agents.sumo_agents import SumoAgents, SumoAgentsConfig, sumo_files
+from gendrive.sim.agents.sumo_link import SUMO_BACKENDS
 
 __all__ = [
     "AGENT_MODELS",
+    "SUMO_BACKENDS",
     "AgentPaths",
     "IDMAgents",
     "IDMAgentsConfig",

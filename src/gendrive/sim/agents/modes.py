@@ -8,7 +8,7 @@ from contextlib import contextmanager
 from gendrive.control.vehicle import VehicleParameters
 from gendrive.data.scenario import Scenario
 from gendrive.sim.agents.idm_agents import IDMAgents
-from gendrive.sim.agents.sumo_agents import SumoAgents
+from gendrive.sim.agents.sumo_agents import SumoAgents, SumoAgentsConfig
 
 #: how the other agents move: their log, reactive IDM agents, or SUMO
 AGENT_MODELS = ("log", "idm", "sumo")
@@ -16,7 +16,11 @@ AGENT_MODELS = ("log", "idm", "sumo")
 
 @contextmanager
 def open_agents(
-    model: str, scenario: Scenario, vehicle: VehicleParameters, sumo_roots: tuple[str, ...] = ()
+    model: str,
+    scenario: Scenario,
+    vehicle: VehicleParameters,
+    sumo_roots: tuple[str, ...] = (),
+    sumo_backend: str = "auto",
 ) -> Iterator[IDMAgents | SumoAgents | None]:
     """The agents of one run of `scenario` (None: they replay the log); SUMO is ended on leaving the block.
 
@@ -25,13 +29,14 @@ def open_agents(
         scenario: the scenario simulated.
         vehicle: the simulated ego's geometry (SUMO's ego vehicle takes it).
         sumo_roots: folders a synthetic scenario's SUMO files are found under (`sumo` only).
+        sumo_backend: how SUMO is driven (`sumo` only): one of `SUMO_BACKENDS`.
     """
     if model == "log":
         yield None
     elif model == "idm":
         yield IDMAgents(scenario)
     elif model == "sumo":
-        agents = SumoAgents(scenario, sumo_roots, vehicle)
+        agents = SumoAgents(scenario, sumo_roots, vehicle, SumoAgentsConfig(backend=sumo_backend))
         try:
             yield agents
         finally:

@@ -66,12 +66,14 @@ class SumoAgentsConfig:
         context_margin: the subscription reaches this much farther (SUMO measures between front bumpers) [m].
         keep_route: `moveToXY`'s keepRoute (2: nearest lane anywhere, or off-road).
         collision_action: SUMO's `--collision.action` (warn: nobody is removed).
+        backend: how SUMO is driven, one of `SUMO_BACKENDS` (`auto`: libsumo where it can be used, else TraCI).
     """
 
     radius: float = field(default_factory=lambda: SceneConfig().agent_radius)
     context_margin: float = 30.0
     keep_route: int = 2
     collision_action: str = "warn"
+    backend: str = "auto"
 
 
 @dataclass(frozen=True)
@@ -140,12 +142,13 @@ class SumoAgents:
         self.files, self.ego_id, self.dt = files, files.ego_vehicle, scenario.dt
         self.start, log = scenario.current_index, scenario.agents
         self.types = VehicleTypes.read(files.routes)
+        self._length: dict[str, float] = {}  # vehicle type -> length [m], filled as types are seen
         end = files.current_time + (scenario.num_steps - self.start) * self.dt + 1.0
         args = ["-c", str(files.config), "--end", f"{end:g}", "--collision.action", cfg.collision_action]
         args += ["--no-step-log", "true", "--no-warnings", "true"]
         if files.state is not None:
             args += ["--load-state", str(files.state), "--begin", f"{files.current_time:g}"]
-        self.link = SumoLink(args)
+        self.link = SumoLink(args, cfg.backend)
         try:
             self._take_over(files, vehicle)
         except Exception:
@@ -209,25 +212,32 @@ class SumoAgents:
         if ego_id not in seen:
             now = float(link.simulation.getTime())
             raise SumoError(f"the ego vehicle {ego_id!r} left SUMO's simulation at {now:g} s")
-        others = [(i, v) for i, v in seen.items() if i != ego_id]
+        others = [i for i in seen if i != ego_id]
         if not others:
             return
-        vtypes = np.array([v[tc.VAR_TYPE] for _, v in others])
-        angle = np.array([v[tc.VAR_ANGLE] for _, v in others], dtype=np.float64)
-        xy = np.array([v[tc.VAR_POSITION] for _, v in others], dtype=np.float64)
-        speed = np.array([v[tc.VAR_SPEED] for _, v in others], dtype=np.float64)
-        heading_enu = enu_heading(angle)
-        cx, cy = box_centre(xy[:, 0], xy[:, 1], heading_enu, self.types.sizes(vtypes)[:, 0])
+        values = [seen[i] for i in others]
+        vtypes = [v[tc.VAR_TYPE] for v in values]
+        # (A, 4): front bumper x, y [m], compass angle [deg], speed [m/s]
+        pose = np.array([(*v[tc.VAR_POSITION], v[tc.VAR_ANGLE], v[tc.VAR_SPEED]) for v in values], dtype=np.float64)
+        heading_enu = enu_heading(pose[:, 2])
+        cx, cy = box_centre(pose[:, 0], pose[:, 1], heading_enu, self._lengths(vtypes))
         near = np.flatnonzero(np.hypot(cx - next_ego.center_x, cy - next_ego.center_y) <= self.config.radius)
-        rows = self._row_indices([others[k][0] for k in near], vtypes[near])
-        values = (cx, cy, heading_enu, speed * np.cos(heading_enu), speed * np.sin(heading_enu))
-        for k, value in enumerate(values):
-            self._state[k, rows, nxt] = value[near]
+        rows = self._row_indices([others[k] for k in near], [vtypes[k] for k in near])
+        speed = pose[:, 3]
+        state = np.stack((cx, cy, heading_enu, speed * np.cos(heading_enu), speed * np.sin(heading_enu)))
+        self._state[:, rows, nxt] = state[:, near]
         self._valid[rows, nxt] = True
 
-    def _row_indices(self, ids: list[str], vtypes: np.ndarray) -> np.ndarray:
+    def _lengths(self, vtypes: list[str]) -> np.ndarray:
+        """(A,) lengths [m] of agents of vehicle types `vtypes`, each type looked up once per run."""
+        missing = sorted(set(vtypes).difference(self._length))
+        if missing:
+            self._length.update(zip(missing, self.types.sizes(np.array(missing))[:, 0].tolist(), strict=True))
+        return np.array([self._length[t] for t in vtypes], dtype=np.float64)
+
+    def _row_indices(self, ids: list[str], vtypes: list[str]) -> np.ndarray:
         """Rows of agents `ids`, new rows (type and size from their vehicle types) for those not seen before."""
-        new = [(i, str(t)) for i, t in zip(ids, vtypes, strict=True) if i not in self._rows]
+        new = [(i, t) for i, t in zip(ids, vtypes, strict=True) if i not in self._rows]
         if new:
             kinds = np.array([t for _, t in new])
             self._types += list(self.types.agent_types(kinds))
