@@ -1,5 +1,6 @@
 """`gendrive demo` end to end with tiny settings: every stage runs for real (SUMO, cache, training, closed loop,
-preference data, scene evaluator, DDPO), then again (every stage reused), then with another judge."""
+preference data, scene evaluator, DDPO, the CLS-R evaluations with reactive IDM agents), then again (every stage
+reused), then with another judge."""
 
 import json
 import re
@@ -8,12 +9,14 @@ from contextlib import closing
 
 import numpy as np
 import pytest
+from rich.console import Console
 from typer.testing import CliRunner
 
 from gendrive.cli.main import app
-from gendrive.demo.config import DemoConfig
-from gendrive.demo.pipeline import planner_runs
+from gendrive.demo.config import DemoConfig, DemoPaths
+from gendrive.demo.pipeline import REACTIVE_ROWS, build_stages, planner_runs, reactive_runs
 from gendrive.demo.preferences import pick_views
+from gendrive.demo.stages import StageRunner
 from gendrive.demo.table1 import table1_label
 
 TINY = ["--scenarios", "8", "--train-steps", "60", "--eval-scenarios", "2", "--samples", "2", "--cases", "1"]
@@ -72,6 +75,7 @@ def test_tiny_demo_writes_a_report_whose_numbers_are_the_saved_summaries(demo_ru
     assert names[:2] == ["synth-train", "synth-eval"] and names[-1] == "report" and "train" in names
     assert names.index("cases") < names.index("anchors") < names.index("prefs-generate") < names.index("reward")
     assert names.index("reward") < names.index("ddpo") < names.index("eval-finetuned_single")
+    assert names[-7:-1] == [f"eval-{label}_reactive" for label in REACTIVE_ROWS]  # the CLS-R stages, last
     assert all(t["seconds"] > 0 and not t["reused"] for t in first["stages"])
     assert all(f">{name}<" in report for name in names[:-1])  # the stage list with its timings
     assert all(f"] {name}" in runs["first"]["output"] for name in names)  # each stage announced as it runs
@@ -136,6 +140,54 @@ def test_changing_the_judge_reruns_only_the_stages_downstream_of_it(demo_runs):
     assert json.loads((out / "reward" / "val.json").read_text())["judge"] == "pdm"
     assert {v["judge"] for v in runs["pdm"]["views"]} == {"pdm"}
     assert "judge pdm:" in runs["pdm"]["report"] and "pdm-judged pairs" in runs["pdm"]["report"]
+
+
+@pytest.mark.slow
+def test_the_score_table_has_cls_r_columns_from_real_reactive_evaluations(demo_runs):
+    out, runs = demo_runs
+    report, config = runs["first"]["report"], DemoConfig(samples=2)
+    assert "<th>CLS-R score</th><th>CLS-R collision</th><th>aggregation</th>" in report
+    scores = {row["label"]: row["scores"] for row in json.loads((out / "scores.json").read_text())["rows"]}
+    assert list(scores) == [run.label for run in planner_runs(config)]
+    for label in REACTIVE_ROWS:
+        nr = json.loads((out / "eval" / label / "summary.json").read_text())
+        r = json.loads((out / "eval" / f"{label}_reactive" / "summary.json").read_text())
+        # a real evaluation with reactive IDM agents, on the same held-out scenarios
+        assert (r["agents"], r["aggregation"], nr["aggregation"]) == ("idm", "CLS-R", "CLS-NR")
+        simulation = json.loads((out / "eval" / f"{label}_reactive" / "config.json").read_text())["simulation"]
+        assert simulation["agents"] == "idm" and r["scenarios_scored"] == r["scenarios_given"] == 2
+        ids = [(out / "eval" / x / "scenarios.csv").read_text().splitlines()[1:] for x in (label, f"{label}_reactive")]
+        assert [i.split(",")[0] for i in ids[0]] == [i.split(",")[0] for i in ids[1]]
+        cells = table_row(report, label)
+        assert cells[1:4] == [f"{nr[k]:.3f}" for k in ("score", "collision", "progress")]
+        assert cells[4:7] == [f"{r['score']:.3f}", f"{r['collision']:.3f}", "CLS-NR, CLS-R"]
+        assert [(s["aggregation"], s["agents"]) for s in scores[label]] == [("CLS-NR", "log"), ("CLS-R", "idm")]
+        assert [s["score"] for s in scores[label]] == [nr["score"], r["score"]]
+        assert f"eval-{label}_reactive" in runs["first"]["output"]
+    printed = runs["first"]["output"].split("closed-loop scores on 2 held-out scenarios")[-1]
+    assert "CLS-R" in printed and f"{scores['pdm_closed'][1]['score']:.3f}" in printed  # the console table
+    assert table_row(report, "gendrive_multi")[4:7] == ["–", "–", "CLS-NR"]  # not evaluated with reactive agents
+    assert [s["aggregation"] for s in scores["gendrive_multi"]] == ["CLS-NR"]
+
+
+def test_no_reactive_leaves_out_exactly_the_cls_r_stages_and_changes_no_other_stage(tmp_path):
+    paths = DemoPaths(tmp_path)
+    keys = {}
+    for reactive in (True, False):
+        runner = StageRunner(tmp_path, console=Console(quiet=True))
+        keys[reactive] = {
+            stage.name: runner.key(stage)
+            for stage, _ in runner.plan(build_stages(DemoConfig(reactive=reactive), paths))
+        }
+    added = [name for name in keys[True] if name not in keys[False]]
+    assert added == [f"eval-{label}_reactive" for label in REACTIVE_ROWS]
+    assert all(keys[True][name] == key for name, key in keys[False].items())  # reused when the CLS-R stages are added
+    runs = reactive_runs(DemoConfig())
+    assert all(run.agents == "idm" and run.label == f"{label}_reactive" for label, run in runs.items())
+    assert runs["published_single"].checkpoint and runs["gendrive_single"].samples == 1
+    assert reactive_runs(DemoConfig(reactive=False)) == {} and "published_single" not in reactive_runs(
+        DemoConfig(pretrained="")
+    )
 
 
 def test_pictured_pairs_are_decided_ones_of_distinct_scenes_first_then_ties():

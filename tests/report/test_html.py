@@ -32,6 +32,32 @@ def test_score_table_has_a_row_per_planner_with_its_numbers():
     assert html.count("<th>") == 2 + 3 + len(CLS_METRICS) + 1
 
 
+def test_reactive_runs_add_cls_r_columns_and_each_row_names_its_aggregations():
+    reactive = summary(0.6875, scored=4) | {"collision": 0.5, "agents": "idm", "aggregation": "CLS-R"}
+    html = score_table(
+        [
+            PlannerResult("pdm_closed", "rules", summary(0.8125) | {"aggregation": "CLS-NR"}, reactive),
+            PlannerResult("gendrive_multi", "ours", summary(0.25)),
+        ]
+    )
+    head = re.findall(r"<th>(.*?)</th>", html)
+    assert head[:8] == [
+        "planner",
+        "scenarios",
+        "score",
+        "collision",
+        "progress",
+        "CLS-R score",
+        "CLS-R collision",
+        "aggregation",
+    ]
+    assert len(head) == 8 + len(CLS_METRICS) + 1
+    first, second = (re.findall(r"<td>(.*?)</td>", row) for row in re.findall(r"<tr><td>.*?</tr>", html))
+    assert first[2:8] == ["0.812", "0.750", "0.625", "0.688", "0.500", "CLS-NR, CLS-R (4 / 4)"]
+    assert second[5:8] == ["–", "–", "CLS-NR"]  # no reactive run: no numbers; a summary without `aggregation` is CLS-NR
+    assert "CLS-R" not in score_table([PlannerResult("idm", "IDM", summary(0.5))])
+
+
 def test_the_page_is_self_contained_with_embedded_images():
     curves = training_curves([{"step": 10, "losses/denoise_smooth_l1": 2.0}, {"step": 20, "val/ego_ade": 1.5}])
     png = figure_png(curves)

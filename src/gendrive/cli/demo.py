@@ -56,13 +56,20 @@ def demo_command(
     ddpo_reward: str = typer.Option(
         _D.ddpo_reward, "--reward", help="DDPO reward: learned (the demo's evaluator), pdm, rules or a reward run."
     ),
+    reactive: bool = typer.Option(
+        _D.reactive,
+        "--reactive/--no-reactive",
+        help="Also score the baselines and Gen-Drive single with reactive IDM agents (CLS-R).",
+    ),
     force: bool = typer.Option(False, "--force", help="Redo every stage instead of reusing finished ones."),
 ) -> None:
     """Run Gen-Drive end to end on a fresh machine: synthesise SUMO towns, cache samples, train the small model,
     evaluate it closed loop at 1 Hz on held-out towns next to PDM-Closed, IDM, constant velocity and log replay,
     then train the scene evaluator on judged pairs of guided scenes ("Multiple + Learned") and fine-tune the model
-    with DDPO ("fine-tuned single" and "Multiple"), and write OUT/report.html (score table, Table I layout,
-    training curves, BEV cases, judged pairs, config, stage timings; also OUT/timings.json).
+    with DDPO ("fine-tuned single" and "Multiple"), score the baselines and Gen-Drive single again with reactive
+    IDM agents (CLS-R; --no-reactive skips it), and write OUT/report.html (score table with CLS-NR and CLS-R
+    columns, Table I layout, training curves, BEV cases, judged pairs, config, stage timings; also
+    OUT/scores.json and OUT/timings.json).
 
     Examples:
 
@@ -76,6 +83,8 @@ def demo_command(
         gendrive demo --out /tmp/tiny --scenarios 8 --train-steps 5 --eval-scenarios 2 --samples 2 --cases 1
         --anchors 4 --pref-scenes 2 --pairs 6 --min-discrepancy 0 --reward-steps 2 --reward-batch 4 --ddpo-steps 1
         --ddpo-scenes 4 --ddpo-samples-per-context 2
+
+        gendrive demo --out runs/demo --no-reactive
 
         gendrive demo --out runs/demo --pretrained ""
     """
@@ -111,6 +120,7 @@ def demo_command(
         ddpo_scenes=ddpo_scenes,
         ddpo_samples_per_context=ddpo_samples_per_context,
         ddpo_reward=ddpo_reward,
+        reactive=reactive,
         force=force,
     )
     command = "gendrive " + shlex.join(sys.argv[sys.argv.index("demo") :]) if "demo" in sys.argv else "gendrive demo"

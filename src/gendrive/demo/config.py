@@ -73,6 +73,9 @@ class DemoConfig:
         ddpo_lr: the DDPO learning rate (the paper's 1e-5).
         ddpo_reward: `learned` (the demo's scene evaluator, the paper's reward), `pdm`, `rules`, or an evaluator
             run (`gendrive train ddpo --reward`).
+        reactive: also evaluate the baselines and Gen-Drive single (the demo's model and the published one) with
+            nuPlan's reactive IDM agents (CLS-R, `gendrive eval --agents idm`), the score table's CLS-R columns;
+            False skips these stages (`--no-reactive`).
         force: redo every stage instead of reusing finished ones.
     """
 
@@ -115,6 +118,7 @@ class DemoConfig:
     ddpo_inner: int = 5
     ddpo_lr: float = 1e-5
     ddpo_reward: str = LEARNED_REWARD
+    reactive: bool = True
     force: bool = False
 
     def __post_init__(self) -> None:
@@ -144,9 +148,10 @@ class DemoConfig:
 @dataclass(frozen=True)
 class DemoPaths:
     """Where every result of a demo run lives: `data/train`, `data/eval` (datasets), `cache/`, `train/` (the
-    training run), `eval/<planner>/` (`gendrive eval` outputs), `cases/*.npz`, `prefs/` (anchors, preference stores,
-    pair pictures), `reward/` (the scene evaluator), `ddpo/` (the fine-tuned model), `stages/*.json` (stage
-    markers), `config.json`, `timings.json`, `report.html`."""
+    training run), `eval/<planner>/` (`gendrive eval` outputs; `<planner>_reactive/` with reactive agents),
+    `cases/*.npz`, `prefs/` (anchors, preference stores, pair pictures), `reward/` (the scene evaluator), `ddpo/`
+    (the fine-tuned model), `stages/*.json` (stage markers), `config.json`, `timings.json`, `scores.json`,
+    `report.html`."""
 
     out: Path
 
@@ -215,6 +220,11 @@ class DemoPaths:
     @property
     def report(self) -> Path:
         return self.out / "report.html"
+
+    @property
+    def scores(self) -> Path:
+        """The score table's rows (`gendrive.demo.report.score_record`)."""
+        return self.out / "scores.json"
 
     @property
     def timings(self) -> Path:

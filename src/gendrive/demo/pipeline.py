@@ -16,12 +16,14 @@ Stages (each resumable, timed and reused on a rerun unless its settings changed 
    `pair-views`, `reward`; then the "Multiple + Learned" row (S samples, the evaluator's choice);
 9. `ddpo`: the model fine-tuned with DDPO (`gendrive.demo.finetune`), then its rows "fine-tuned single" and
    "fine-tuned Multiple (learned)";
-10. `report`: `OUT/report.html` from the saved results (`gendrive.demo.report`).
+10. with `DemoConfig.reactive`: the baselines and Gen-Drive single (the demo's model and the published one)
+    evaluated again with reactive IDM agents (`agents="idm"`, nuPlan's CLS-R), the score table's CLS-R columns;
+11. `report`: `OUT/report.html` and `OUT/scores.json` from the saved results (`gendrive.demo.report`).
 
 Layout of OUT: `data/train`, `data/eval` (datasets), `cache/`, `train/` (the run: checkpoints, metrics.jsonl),
-`eval/<planner>/` (summary.json, scenarios.csv, config.json), `cases/*.npz`, `prefs/` (anchors, the preference
-stores, pair pictures), `reward/`, `ddpo/` (runs), `stages/*.json` (markers), `config.json`, `timings.json`,
-`report.html`.
+`eval/<planner>/` (summary.json, scenarios.csv, config.json; `<planner>_reactive/` with reactive agents),
+`cases/*.npz`, `prefs/` (anchors, the preference stores, pair pictures), `reward/`, `ddpo/` (runs), `stages/*.json`
+(markers), `config.json`, `timings.json`, `scores.json`, `report.html`.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ import os
 import platform
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -46,14 +48,21 @@ from gendrive.demo.cases import pick_cases, record_case
 from gendrive.demo.config import DemoConfig, DemoPaths
 from gendrive.demo.finetune import ddpo_stage
 from gendrive.demo.preferences import check_judge, evaluator_stages
-from gendrive.demo.report import write_demo_report
+from gendrive.demo.report import planner_results, write_demo_report
 from gendrive.demo.stages import DemoError, ProgressFn, Stage, StageRunner, StageTiming
 from gendrive.features.cache import CacheOptions, build_cache
 from gendrive.features.spec import SMALL
 from gendrive.models.hub import PREFIX
 from gendrive.planning.gendrive_planner import GenDrivePlanner
+from gendrive.report.html import (
+    REACTIVE_COLUMNS,
+    TABLE1_COLUMNS,
+    aggregation_cell,
+    reactive_headers,
+    scenarios_cell,
+)
 from gendrive.sim.evaluate import EvalConfig, evaluate
-from gendrive.sim.metrics import CLS_METRICS
+from gendrive.sim.metrics import AGGREGATIONS, CLS_METRICS
 from gendrive.train.args import TrainArgs
 from gendrive.train.base import train
 
@@ -73,6 +82,7 @@ class PlannerRun:
         finetuned: the model the demo fine-tuned with DDPO instead of the one it trained.
         select: the plan selection rule of a multiple-sample row ("": `DemoConfig.select`; `learned`: the scene
             evaluator the demo trained).
+        agents: how the other agents move (`EvalConfig.agents`): `log` (CLS-NR) or `idm` (reactive, CLS-R).
     """
 
     label: str
@@ -83,6 +93,7 @@ class PlannerRun:
     samples: int = 1
     finetuned: bool = False
     select: str = ""
+    agents: str = "log"
 
     def inputs(self) -> tuple[str, ...]:
         """The stages its evaluation reads."""
@@ -143,6 +154,19 @@ def planner_runs(config: DemoConfig) -> tuple[PlannerRun, ...]:
             ),
         ]
     return (*baselines, *learned)
+
+
+#: the rows also evaluated with reactive IDM agents (CLS-R): the baselines and Gen-Drive single
+REACTIVE_ROWS = ("log_replay", "constant_velocity", "idm", "pdm_closed", "gendrive_single", "published_single")
+
+
+def reactive_runs(config: DemoConfig) -> dict[str, PlannerRun]:
+    """Row label -> the same row with reactive IDM agents (`<label>_reactive`), for the rows of `REACTIVE_ROWS`
+    the demo has; none without `config.reactive`."""
+    if not config.reactive:
+        return {}
+    runs = (run for run in planner_runs(config) if run.label in REACTIVE_ROWS)
+    return {run.label: replace(run, label=f"{run.label}_reactive", agents="idm") for run in runs}
 
 
 def machine_facts() -> dict[str, Any]:
@@ -234,6 +258,7 @@ def eval_config(paths: DemoPaths, config: DemoConfig, run: PlannerRun) -> EvalCo
         options=options,
         replan_hz=1.0,
         tracker="ilqr",
+        agents=run.agents,
         # after training on a GPU this process holds CUDA, which forked workers cannot use: plan in-process there
         workers=1 if run.learned and torch.cuda.is_available() else config.workers,
     )
@@ -246,8 +271,8 @@ def _evaluate(paths: DemoPaths, config: DemoConfig, run: PlannerRun) -> Callable
             errors = paths.evaluation(run.label) / "scenarios.csv"
             raise DemoError(f"{run.label}: no scenario could be scored; the errors are in {errors}")
         return (
-            f"score {summary['score']:.3f}, collision {summary['collision']:.3f}, progress {summary['progress']:.3f} "
-            f"on {summary['scenarios_scored']}/{summary['scenarios_given']} scenarios"
+            f"{summary['aggregation']} score {summary['score']:.3f}, collision {summary['collision']:.3f}, "
+            f"progress {summary['progress']:.3f} on {scenarios_cell(summary)} scenarios"
         )
 
     return go
@@ -334,6 +359,7 @@ def build_stages(config: DemoConfig, paths: DemoPaths) -> list[Stage]:
     stages += [_eval_stage(config, paths, run) for run in runs if run.uses_evaluator and not run.finetuned]
     stages.append(ddpo_stage(config, paths))
     stages += [_eval_stage(config, paths, run) for run in runs if run.finetuned]
+    stages += [_eval_stage(config, paths, run) for run in reactive_runs(config).values()]
     return stages
 
 
@@ -345,12 +371,33 @@ def _eval_stage(config: DemoConfig, paths: DemoPaths, run: PlannerRun) -> Stage:
         settings["checkpoint"] = run.checkpoint
     return Stage(
         f"eval-{run.label}",
-        f"closed-loop evaluation of {run.label} on the held-out scenarios (1 Hz, iLQR)",
+        f"closed-loop evaluation of {run.label} on the held-out scenarios (1 Hz, iLQR, {AGGREGATIONS[run.agents]})",
         _evaluate(paths, config, run),
         settings,
         (paths.evaluation(run.label),),
         run.inputs(),
     )
+
+
+def _number(summary: dict[str, Any] | None, key: str) -> str:
+    return "-" if summary is None or summary.get(key) is None else f"{summary[key]:.3f}"
+
+
+def score_console_table(paths: DemoPaths, config: DemoConfig) -> Table:
+    """The printed score table: the report's rows (`planner_results`) with scenarios, CLS-NR score, collision and
+    progress and, where any row has a reactive run, its CLS-R score and collision ("-" for the rows without one)
+    and each row's aggregations."""
+    results = planner_results(paths)
+    reactive = reactive_headers(results)
+    table = Table(title=f"closed-loop scores on {config.eval_scenarios} held-out scenarios")
+    for column in ("planner", "scenarios", *TABLE1_COLUMNS, *reactive):
+        table.add_column(column, overflow="fold")  # narrow terminals: wrapped, never cut
+    for p in results:
+        cells = [p.label, scenarios_cell(p.summary), *(_number(p.summary, k) for k in TABLE1_COLUMNS)]
+        if reactive:
+            cells += [*(_number(p.reactive, k) for k in REACTIVE_COLUMNS), aggregation_cell(p)]
+        table.add_row(*cells)
+    return table
 
 
 def run_demo(config: DemoConfig, command: str = "gendrive demo", console: Console | None = None) -> dict[str, Any]:
@@ -367,7 +414,15 @@ def run_demo(config: DemoConfig, command: str = "gendrive demo", console: Consol
     paths = DemoPaths(Path(config.out))
     check_judge(config, paths)
     paths.out.mkdir(parents=True, exist_ok=True)
-    rows = [{"label": r.label, "description": r.description} for r in planner_runs(config)]
+    reactive = reactive_runs(config)
+    rows = [
+        {
+            "label": r.label,
+            "description": r.description,
+            "reactive": reactive[r.label].label if r.label in reactive else None,
+        }
+        for r in planner_runs(config)
+    ]
     saved = {"demo": config.to_dict(), "command": command, "planners": rows, "train": asdict(train_args(paths, config))}
     paths.config.write_text(json.dumps(saved, indent=2) + "\n")
     runner = StageRunner(paths.out, config.force, console)
@@ -399,14 +454,7 @@ def run_demo(config: DemoConfig, command: str = "gendrive demo", console: Consol
     report = StageTiming("report", "write report.html from the saved results", time.perf_counter() - wall)
     report.detail, report.load_average = str(paths.report), (round(load, 2), round(os.getloadavg()[0], 2))
     result = save_timings([report])
-    scores = Table(title=f"closed-loop scores on {config.eval_scenarios} held-out scenarios (CLS-NR)")
-    for column in ("planner", "scenarios", "score", "collision", "progress"):
-        scores.add_column(column)
-    for run in planner_runs(config):
-        s = json.loads((paths.evaluation(run.label) / "summary.json").read_text())
-        numbers = [f"{s[k]:.3f}" if s[k] is not None else "-" for k in ("score", "collision", "progress")]
-        scores.add_row(run.label, f"{s['scenarios_scored']} / {s['scenarios_given']}", *numbers)
-    console.print(scores)
+    console.print(score_console_table(paths, config))
     reused = sum(t["reused"] for t in result["stages"])
     console.print(
         f"report: {paths.report}; {result['seconds_run_now']:.0f} s of stages run now ({reused} reused), "

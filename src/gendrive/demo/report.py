@@ -1,10 +1,12 @@
 """`write_demo_report`: report.html from a demo folder's saved results only (no model is loaded).
 
-It reads `config.json`, `eval/<planner>/summary.json` and `scenarios.csv`, the training run's `metrics.jsonl` and
-`val.json`, `cases/*.npz` (drawn over their scenarios, read from the held-out dataset), the judged pairs' pictures
-and `views.json`, the scene evaluator's `val.json`, the DDPO run's `metrics.jsonl` and `timings.json`, so that it
-can be rerun on any finished or partial demo folder: missing pieces are left out of the page. The paper's figures
-come from `gendrive.sim.table1.PAPER`; the Table I tables from `gendrive.demo.table1`.
+It reads `config.json`, `eval/<planner>/summary.json` (and `eval/<planner>_reactive/`'s, the CLS-R columns) and
+`scenarios.csv`, the training run's `metrics.jsonl` and `val.json`, `cases/*.npz` (drawn over their scenarios, read
+from the held-out dataset), the judged pairs' pictures and `views.json`, the scene evaluator's `val.json`, the DDPO
+run's `metrics.jsonl` and `timings.json`, so that it can be rerun on any finished or partial demo folder: missing
+pieces are left out of the page. The paper's figures
+come from `gendrive.sim.table1.PAPER`; the Table I tables from `gendrive.demo.table1`. The score table also goes
+to `scores.json` (`score_record`).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from gendrive.demo.table1 import paper_figures, table1_tables
 from gendrive.report.cases import CaseRecord, render_case
 from gendrive.report.curves import read_metrics, training_curves
 from gendrive.report.html import Figure64, PlannerResult, ReportInputs, figure_png, write_report
+from gendrive.sim.compare import summary_aggregation
 
 #: the DDPO step time measured by `benchmarks/ddpo_step.py` (in a source checkout), for the paper's schedule
 DDPO_BENCHMARK = Path(__file__).resolve().parents[3] / "benchmarks" / "results" / "ddpo_step.json"
@@ -28,6 +31,37 @@ DDPO_BENCHMARK = Path(__file__).resolve().parents[3] / "benchmarks" / "results" 
 
 def _json(path: Path) -> dict[str, Any] | None:
     return json.loads(path.read_text()) if path.exists() else None
+
+
+#: the figures of each aggregation of a row in `scores.json`
+SCORE_FIGURES = ("scenarios_scored", "scenarios_given", "score", "collision", "progress")
+
+
+def planner_results(paths: DemoPaths) -> list[PlannerResult]:
+    """The score table's rows: every planner row of `config.json` whose evaluation finished, in order, with the
+    summary of its run with reactive agents where `config.json` names one (`reactive`) and it finished."""
+    results = []
+    for row in (_json(paths.config) or {}).get("planners", []):
+        summary = _json(paths.evaluation(row["label"]) / "summary.json")
+        if summary is not None:
+            reactive = _json(paths.evaluation(row["reactive"]) / "summary.json") if row.get("reactive") else None
+            results.append(PlannerResult(row["label"], row["description"], summary, reactive))
+    return results
+
+
+def score_record(results: list[PlannerResult]) -> dict[str, Any]:
+    """What `scores.json` holds: per row its label, description and, for each of its runs (CLS-NR, then CLS-R where
+    it has one), the aggregation, the agents and `SCORE_FIGURES`."""
+    rows = []
+    for p in results:
+        runs = [s for s in (p.summary, p.reactive) if s is not None]
+        scores = [
+            {"aggregation": summary_aggregation(s), "agents": s.get("agents", "log")}
+            | {k: s.get(k) for k in SCORE_FIGURES}
+            for s in runs
+        ]
+        rows.append({"label": p.label, "description": p.description, "scores": scores})
+    return {"rows": rows}
 
 
 def comparison_notes(summaries: dict[str, dict[str, Any]]) -> list[str]:
@@ -166,16 +200,12 @@ def ddpo_notes(paths: DemoPaths) -> list[str]:
 
 
 def write_demo_report(out: str | Path) -> Path:
-    """Write `OUT/report.html` from what the demo saved in `out`; returns its path."""
+    """Write `OUT/report.html` and `OUT/scores.json` from what the demo saved in `out`; returns the page's path."""
     paths = DemoPaths(Path(out))
     config = _json(paths.config) or {}
-    planners = []
-    summaries = {}
-    for row in config.get("planners", []):
-        summary = _json(paths.evaluation(row["label"]) / "summary.json")
-        if summary is not None:
-            summaries[row["label"]] = summary
-            planners.append(PlannerResult(row["label"], row["description"], summary))
+    planners = planner_results(paths)
+    summaries = {p.label: p.summary for p in planners}
+    paths.scores.write_text(json.dumps(score_record(planners), indent=2) + "\n")
     figures: list[tuple[str, Figure64]] = []
     metrics = paths.run / "metrics.jsonl"
     if metrics.exists():

@@ -17,10 +17,13 @@ from typing import Any
 
 from matplotlib.figure import Figure
 
+from gendrive.sim.compare import summary_aggregation
 from gendrive.sim.metrics import CLS_METRICS
 
-#: the paper's Table I columns first, then every CLS-NR metric
-SCORE_COLUMNS = ("score", "collision", "progress", *CLS_METRICS)
+#: the paper's Table I columns (first in the score table, then every CLS-NR metric)
+TABLE1_COLUMNS = ("score", "collision", "progress")
+#: the columns of a planner's run with reactive agents (`PlannerResult.reactive`), after its Table I columns
+REACTIVE_COLUMNS = ("score", "collision")
 
 
 @dataclass(frozen=True)
@@ -31,11 +34,13 @@ class PlannerResult:
         label: the row's name.
         description: what the planner is (shown under the table).
         summary: its `summary.json` (`gendrive.sim.evaluate.evaluate`).
+        reactive: the `summary.json` of the same planner run with reactive agents (CLS-R), None where it has none.
     """
 
     label: str
     description: str
     summary: dict[str, Any]
+    reactive: dict[str, Any] | None = None
 
 
 @dataclass(frozen=True)
@@ -90,14 +95,41 @@ def _fmt(value: Any, digits: int = 3) -> str:
     return html.escape(str(value))
 
 
+def scenarios_cell(summary: dict[str, Any]) -> str:
+    """Scenarios scored / given."""
+    return f"{summary.get('scenarios_scored', 0)} / {summary.get('scenarios_given', 0)}"
+
+
+def aggregation_cell(p: PlannerResult) -> str:
+    """Which aggregations a row's numbers are: "CLS-NR", "CLS-NR, CLS-R", with the reactive run's scenarios scored /
+    given where they differ from the row's ("CLS-NR, CLS-R (48 / 50)")."""
+    own = summary_aggregation(p.summary)
+    if p.reactive is None:
+        return own
+    counts = scenarios_cell(p.reactive)
+    return f"{own}, {summary_aggregation(p.reactive)}" + (f" ({counts})" if counts != scenarios_cell(p.summary) else "")
+
+
+def reactive_headers(planners: Sequence[PlannerResult]) -> list[str]:
+    """The headers of the reactive columns, named by the reactive runs' aggregation ("CLS-R score", ...), then
+    "aggregation"; none when no planner has a reactive run."""
+    names = sorted({summary_aggregation(p.reactive) for p in planners if p.reactive is not None})
+    return [f"{' / '.join(names)} {c}" for c in REACTIVE_COLUMNS] + ["aggregation"] if names else []
+
+
 def score_table(planners: Sequence[PlannerResult]) -> str:
-    """The score table: per planner, scenarios scored / given, the paper's columns, every metric, plan time."""
-    head = ["planner", "scenarios", *SCORE_COLUMNS, "s / scenario"]
+    """The score table: per planner, scenarios scored / given, the paper's columns, where any planner has a run with
+    reactive agents its score and collision (named by its aggregation, "–" for the rows without one) and which
+    aggregation each row is, then every metric and the plan time."""
+    reactive = reactive_headers(planners)
+    head = ["planner", "scenarios", *TABLE1_COLUMNS, *reactive, *CLS_METRICS, "s / scenario"]
     rows = []
     for p in planners:
         s = p.summary
-        scenarios = f"{s.get('scenarios_scored', 0)} / {s.get('scenarios_given', 0)}"
-        cells = [html.escape(p.label), scenarios, *(_fmt(s.get(c)) for c in SCORE_COLUMNS)]
+        cells = [html.escape(p.label), scenarios_cell(s), *(_fmt(s.get(c)) for c in TABLE1_COLUMNS)]
+        if reactive:
+            cells += [_fmt((p.reactive or {}).get(c)) for c in REACTIVE_COLUMNS] + [html.escape(aggregation_cell(p))]
+        cells += [_fmt(s.get(c)) for c in CLS_METRICS]
         cells.append(_fmt(s.get("seconds_per_scenario_mean"), 2))
         rows.append("<tr>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
     header = "".join(f"<th>{html.escape(h).replace('_', '_<wbr>')}</th>" for h in head)
@@ -163,7 +195,14 @@ def report_html(inputs: ReportInputs) -> str:
         "held-out scenarios (towns never seen in training). <b>score</b>: mean scenario score; <b>collision</b> and "
         "<b>progress</b>: means of <code>no_ego_at_fault_collisions</code> and "
         "<code>ego_progress_along_expert_route</code> (the paper's Table I columns); then the mean of every metric "
-        "and the mean wall-clock seconds per scenario (simulation and metrics).</p>",
+        "and the mean wall-clock seconds per scenario (simulation and metrics)."
+        + (
+            " The CLS-R columns: score and collision of the same planner with nuPlan's reactive IDM agents "
+            "(<code>--agents idm</code>); <b>aggregation</b>: which runs a row's numbers come from."
+            if any(p.reactive is not None for p in inputs.planners)
+            else ""
+        )
+        + "</p>",
         score_table(inputs.planners),
         "<ul>"
         + "".join(f"<li><b>{html.escape(p.label)}</b>: {html.escape(p.description)}</li>" for p in inputs.planners)
