@@ -1,0 +1,84 @@
+"""The README's ablation table, one line per `gendrive compare` JSON in `benchmarks/results/`.
+
+Each line names what changed between run A and run B and reads the paired score difference, its 95 % bootstrap
+interval and the sign-flip p-value from the comparison file, plus the sub-scores that moved most, so the table is
+regenerated from measured files only:
+
+    python benchmarks/ablation_table.py            # prints the markdown table
+    python benchmarks/ablation_table.py --out benchmarks/results/ablations.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+#: (comparison file, what B changes against A); A and B are named in the file
+ABLATIONS = (
+    ("published_v1_v2.json", "v1 -> v2: 4000 more steps with `--perturb 0.5`"),
+    ("perturbation_ablation_60.json", "ego-state perturbation alone, `--perturb 0.5` at equal steps (5000)"),
+    ("training_length_v2_step11000.json", "training length: v2's run to step 11,000 (from 8000)"),
+    ("training_length_v2_step10000.json", "training length: v2's run at step 10,000 (from 8000)"),
+    ("training_length_v2_step13000.json", "training length: v2's run at step 13,000 (from 8000)"),
+    ("published_v2_single_multi.json", "16 samples + PDM selection instead of one sample"),
+    ("sampling_noise_scenario_v2.json", "sampling: the same noise at every replanning step (`-p noise=scenario`)"),
+    ("sampling_temperature_0.5_v2.json", "sampling: temperature 0.5 (`-p temperature=0.5`)"),
+    ("sampling_temperature_0_v2.json", "sampling: temperature 0, each step's mean (`-p temperature=0`)"),
+    ("ddpo_pdm_v2.json", "DDPO with the PDM reward from v2 (single)"),
+    ("learned_v2.json", "16 samples + the learned evaluator instead of one sample"),
+)
+
+
+def line(path: Path, change: str) -> dict:
+    """One ablation's figures from its comparison file."""
+    data = json.loads(path.read_text())
+    score = data["overall"]["score"]
+    return {
+        "change": change,
+        "file": path.name,
+        "run_a": data["run_a"],
+        "run_b": data["run_b"],
+        "scenarios": score["count"],
+        "score_a": score["mean_a"],
+        "score_b": score["mean_b"],
+        "difference": score["difference"],
+        "interval": score["interval"],
+        "p_value": score["p_value"],
+        "collision": data["overall"]["collision"]["difference"],
+        "progress": data["overall"]["progress"]["difference"],
+    }
+
+
+def markdown(rows: list[dict]) -> str:
+    head = (
+        "| change (B against A) | scenarios | score A -> B | B - A [95 % CI], p | no collision, progress B - A "
+        "| file |\n"
+        "|---|---|---|---|---|---|\n"
+    )
+    body = "".join(
+        f"| {r['change']} | {r['scenarios']} | {r['score_a']:.3f} -> {r['score_b']:.3f} | "
+        f"{r['difference']:+.3f} [{r['interval'][0]:+.3f}, {r['interval'][1]:+.3f}], {r['p_value']:.3f} | "
+        f"{r['collision']:+.3f}, {r['progress']:+.3f} | `{r['file']}` |\n"
+        for r in rows
+    )
+    return head + body
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, help="also write the rows as JSON here")
+    args = parser.parse_args()
+    rows = [line(RESULTS / name, change) for name, change in ABLATIONS if (RESULTS / name).is_file()]
+    missing = [name for name, _ in ABLATIONS if not (RESULTS / name).is_file()]
+    print(markdown(rows), end="")
+    if missing:
+        print(f"\nnot measured yet (no file): {', '.join(missing)}")
+    if args.out:
+        args.out.write_text(json.dumps({"rows": rows, "missing": missing}, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
