@@ -20,15 +20,21 @@ RESULTS = Path(__file__).resolve().parent / "results"
 ABLATIONS = (
     ("published_v1_v2.json", "v1 -> v2: 4000 more steps with `--perturb 0.5`"),
     ("perturbation_ablation_60.json", "ego-state perturbation alone, `--perturb 0.5` at equal steps (5000)"),
-    ("training_length_v2_step11000.json", "training length: v2's run to step 11,000 (from 8000)"),
-    ("training_length_v2_step10000.json", "training length: v2's run at step 10,000 (from 8000)"),
-    ("training_length_v2_step13000.json", "training length: v2's run at step 13,000 (from 8000)"),
+    ("training_length_v2_step10000.json", "training length: v2's run at step 10,000 (v2: 8000)"),
+    ("training_length_v2_step11000.json", "training length: v2's run at step 11,000"),
+    ("training_length_v2_step13000.json", "training length: v2's run at step 13,000"),
     ("published_v2_single_multi.json", "16 samples + PDM selection instead of one sample"),
+    ("learned_v2.json", "16 samples + the learned evaluator (`evaluator_v2.json`) instead of one sample"),
+    ("learned_vs_pdm_v2.json", "16 samples: the learned evaluator's choice instead of PDM's"),
     ("sampling_noise_scenario_v2.json", "sampling: the same noise at every replanning step (`-p noise=scenario`)"),
     ("sampling_temperature_0.5_v2.json", "sampling: temperature 0.5 (`-p temperature=0.5`)"),
     ("sampling_temperature_0_v2.json", "sampling: temperature 0, each step's mean (`-p temperature=0`)"),
-    ("ddpo_pdm_v2.json", "DDPO with the PDM reward from v2 (single)"),
-    ("learned_v2.json", "16 samples + the learned evaluator instead of one sample"),
+    ("ddpo_pdm_v2_step150.json", "DDPO, PDM reward, 150 steps at lr 1e-4 (single)"),
+    ("ddpo_pdm_v2_step200.json", "DDPO, PDM reward, 200 steps at lr 1e-4 (single)"),
+    ("ddpo_pdm_v2_step250.json", "DDPO, PDM reward, 250 steps at lr 1e-4 (single)"),
+    ("ddpo_pdm_v2.json", "DDPO, PDM reward, 300 steps at lr 1e-4 (single)"),
+    ("ddpo_pdm_alpha0_v2.json", "DDPO, PDM reward, 300 steps, no regulariser (alpha 0)"),
+    ("ddpo_learned_v2.json", "DDPO, the learned reward, 200 steps at lr 1e-4 (single)"),
 )
 
 
