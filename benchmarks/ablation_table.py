@@ -35,6 +35,8 @@ ABLATIONS = (
     ("ddpo_pdm_v2.json", "DDPO, PDM reward, 300 steps at lr 1e-4 (single)"),
     ("ddpo_pdm_alpha0_v2.json", "DDPO, PDM reward, 300 steps, no regulariser (alpha 0)"),
     ("ddpo_learned_v2.json", "DDPO, the learned reward, 200 steps at lr 1e-4 (single)"),
+    ("ft_learned_vs_ft_single_v2.json", "`sumo-small-v2-ddpo-pdm`: 16 samples + learned evaluator vs single"),
+    ("ft_learned_vs_learned_v2.json", "Multiple + Learned: the fine-tuned generator instead of v2"),
 )
 
 
