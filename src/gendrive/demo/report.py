@@ -4,9 +4,8 @@ It reads `config.json`, `eval/<planner>/summary.json` (and `eval/<planner>_react
 `scenarios.csv`, the training run's `metrics.jsonl` and `val.json`, `cases/*.npz` (drawn over their scenarios, read
 from the held-out dataset), the judged pairs' pictures and `views.json`, the scene evaluator's `val.json`, the DDPO
 run's `metrics.jsonl` and `timings.json`, so that it can be rerun on any finished or partial demo folder: missing
-pieces are left out of the page. The paper's figures
-come from `gendrive.sim.table1.PAPER`; the Table I tables from `gendrive.demo.table1`. The score table also goes
-to `scores.json` (`score_record`).
+pieces are left out of the page. The paper's figures come from `gendrive.sim.table1.PAPER`; the Table I tables
+from `gendrive.demo.table1`. The score table also goes to `scores.json` (`score_record`).
 """
 
 from __future__ import annotations

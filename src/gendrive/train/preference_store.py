@@ -41,13 +41,15 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from gendrive.data.errors import ReadError
 from gendrive.features.spec import FeatureConfig
-from gendrive.models.generator import Generation
+
+if TYPE_CHECKING:  # the store itself needs no torch: only `scene_arrays` takes a generation
+    from gendrive.models.generator import Generation
 
 KIND = "gendrive preference store"
 FORMAT_VERSION = 1
