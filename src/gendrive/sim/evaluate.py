@@ -26,6 +26,7 @@ import json
 import logging
 import time
 import traceback
+from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -174,6 +175,12 @@ def _task_row(task: Task) -> dict[str, Any]:
     }
 
 
+def sumo_backends(rows: list[dict[str, Any]]) -> dict[str, dict[str, int]]:
+    """`{"sumo_backends": {backend: scenarios}}`, the backends SUMO ran with (empty without SUMO agents)."""
+    counts = Counter(r["sumo_backend"] for r in rows if r.get("sumo_backend"))
+    return {"sumo_backends": dict(sorted(counts.items()))} if counts else {}
+
+
 def lost_row(task: Task, reason: str) -> dict[str, Any]:
     """The row of a task whose worker died past the dispatcher's retries: an errored scenario, not a crash."""
     return {**_task_row(task), "error": reason}
@@ -199,6 +206,8 @@ def evaluate_scenario(task: Task) -> dict[str, Any]:
         row["simulation_s"] = t1 - t0
         row["metrics_s"] = time.perf_counter() - t1
         row["planning_s_mean"] = float(np.mean(history.planning_time_s)) if len(history.planning_time_s) else 0.0
+        if task.simulation.agents == "sumo":
+            row["sumo_backend"] = history.config["sumo_backend"]
         row["error"] = ""
     except Exception as exc:
         log.debug("scenario %s failed:\n%s", scenario.scenario_id, traceback.format_exc())
@@ -294,6 +303,7 @@ def evaluate(
         "scenarios_scored": len(scored),
         "scenarios_errored": sum(1 for r in rows if r["error"]),
         "scenarios_skipped": skipped,
+        **sumo_backends(rows),
         **summarize(scored),
         **uncertainty_summary(scored, config.bootstrap),
         "seconds_total": wall,

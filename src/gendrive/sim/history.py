@@ -27,7 +27,8 @@ class SimulationHistory:
         plans: (step, trajectory) for every planner call.
         planning_time_s: (K,) wall-clock seconds of each planner call.
         planner: the planner's name.
-        config: the simulation settings (JSON-serialisable).
+        config: the simulation settings (JSON-serialisable); with SUMO agents, `sumo_backend` is the backend that
+            ran (`libsumo` or `traci`), not the `auto` asked for.
     """
 
     scenario: Scenario

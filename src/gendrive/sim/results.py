@@ -33,6 +33,7 @@ CSV_COLUMNS = (
     "simulation_s",
     "metrics_s",
     "planning_s_mean",
+    "sumo_backend",
     "error",
     "skipped",
 )

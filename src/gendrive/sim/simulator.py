@@ -27,7 +27,7 @@ from gendrive.control.state import EgoState, stack_states
 from gendrive.control.trajectory import Trajectory
 from gendrive.data.scenario import AgentTracks, Scenario
 from gendrive.planning.base import MIN_PLAN_HORIZON_S, Planner, PlannerInput
-from gendrive.sim.agents import AGENT_MODELS, SUMO_BACKENDS, open_agents
+from gendrive.sim.agents import AGENT_MODELS, SUMO_BACKENDS, SumoAgents, open_agents
 from gendrive.sim.history import SimulationHistory
 
 NO_FUTURE = "no future to simulate"  # why a history-only scene (e.g. a test-split file) cannot be simulated
@@ -140,7 +140,10 @@ class Simulator:
         planner.initialize(scenario if planner.uses_log_future else observe(scenario, start, stack_states([ego])))
         states, plans, plan_times = [ego], [], []
         trajectory: Trajectory | None = None
+        settings = cfg.to_dict()
         with open_agents(cfg.agents, scenario, cfg.vehicle, cfg.sumo_roots, cfg.sumo_backend) as agents:
+            if isinstance(agents, SumoAgents):
+                settings["sumo_backend"] = agents.backend  # the one that ran, `auto` resolved
             for step in range(start, end + 1):
                 if (step - start) % every == 0:
                     past = stack_states(states)
@@ -168,7 +171,7 @@ class Simulator:
             plans=plans,
             planning_time_s=np.asarray(plan_times),
             planner=planner.name,
-            config=cfg.to_dict(),
+            config=settings,
         )
 
     @staticmethod

@@ -23,6 +23,7 @@ from gendrive.sim.agents import SumoAgents, SumoAgentsConfig, sumo_link
 from gendrive.sim.agents.sumo_link import libsumo_problem
 from gendrive.sim.evaluate import EvalConfig, Task, evaluate, evaluate_scenario
 from gendrive.sim.metrics import MetricContext, run_metrics
+from gendrive.sim.results import read_rows
 from gendrive.sim.simulator import SimulationConfig, Simulator
 from gendrive.testing import AgentSpec, make_scenario, straight_road
 
@@ -142,6 +143,9 @@ def test_cli_eval_agents_sumo(town, tmp_path):
     assert "CLS-R (SUMO)" in result.output
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert summary["aggregation"] == "CLS-R (SUMO)" and summary["scenarios_scored"] == 1
+    ran = "traci" if libsumo_problem() else "libsumo"  # what `auto` resolves to here, recorded per scenario
+    assert summary["config"]["simulation"]["sumo_backend"] == "auto" and summary["sumo_backends"] == {ran: 1}
+    assert [row["sumo_backend"] for row in read_rows(tmp_path / "r" / "scenarios.csv")] == [ran]
 
 
 def assert_same_tracks(a, b) -> None:
@@ -176,6 +180,7 @@ def test_without_libsumo_traci_drives_sumo_and_a_log_line_says_why(town, no_libs
     (line,) = [r.getMessage() for r in caplog.records if r.name == sumo_link.__name__]
     assert "runs over TraCI" in line and "libsumo is not importable" in line and "pip install libsumo==" in line
     assert history.scenario.agents.valid[:, scenario.current_index + 1 :].any()
+    assert history.config["sumo_backend"] == "traci"  # the backend that ran, not the `auto` asked for
     with pytest.raises(SumoError, match="libsumo SUMO backend cannot be used: libsumo is not importable"):
         simulate(scenario, town, backend="libsumo")
 

@@ -182,6 +182,11 @@ class SumoAgents:
         for domain in (tc.CMD_GET_VEHICLE_VARIABLE, tc.CMD_GET_PERSON_VARIABLE):
             link.vehicle.subscribeContext(ego, domain, reach, list(_VARIABLES))
 
+    @property
+    def backend(self) -> str:
+        """The backend that drives this simulation: `libsumo` or `traci` (`auto` resolved)."""
+        return self.link.backend
+
     def close(self) -> None:
         self.link.close()
 
