@@ -14,6 +14,7 @@ from gendrive.features.spec import FutureFeature
 from gendrive.models.config import ModelConfig, apply_overrides
 from gendrive.models.denoiser import Denoiser
 from gendrive.models.generator import GenDrive
+from gendrive.sim.rewards import RewardContext, reward_from_name
 from gendrive.testing import random_batch
 from gendrive.train import ddpo
 from gendrive.train.base import ProcessInfo
@@ -179,14 +180,13 @@ def test_a_reward_for_ending_left_moves_a_toy_generator_left(toy_generator, ddpo
 def test_the_regulariser_alone_pulls_the_samples_to_the_logged_future(
     toy_generator, ddpo_args, small_cache, base_checkpoint
 ):
-    def nothing(batch, scenes):
-        return torch.zeros(scenes.states.shape[:2])
-
     args = ddpo_args(steps=6, inner_iterations=3, lr=3e-3, grad_clip=0)
-    train_ddpo(args, nothing)
+    train_ddpo(args, reward_from_name("zero", RewardContext(CachedSamples(small_cache))))  # the control reward
     before = generated_ade(base_checkpoint, small_cache)
     after = generated_ade(latest_checkpoint(args.out), small_cache)
     assert after < 0.8 * before, (before, after)
+    logged = [json.loads(line) for line in (Path(args.out) / "metrics.jsonl").read_text().splitlines()]
+    assert logged and all(row["advantage/std"] == 0.0 and row["ddpo/policy_loss"] == 0.0 for row in logged)
 
 
 class KilledError(Exception):

@@ -121,7 +121,11 @@ def ddpo(
     ),
     out: Path = typer.Option(Path(_F.out), "--out", "-o", help="Run directory; an existing run is resumed."),
     reward: str = typer.Option(
-        _F.reward, "--reward", "-r", help="pdm, another registered reward (e.g. rules), or a scene evaluator's run."
+        _F.reward,
+        "--reward",
+        "-r",
+        help="pdm, zero (the control: the regulariser alone), another registered reward (e.g. rules), or a scene "
+        "evaluator's run.",
     ),
     split: str = typer.Option(_F.split, "--split", help="The cache split the contexts come from."),
     scenarios: Path = typer.Option(

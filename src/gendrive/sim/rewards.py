@@ -12,6 +12,9 @@
   sample, the scenario id, step and frame, and the source dataset's path (`ScenarioStore`). The ego is the
   logged ego at that step with the simulator's vehicle geometry (nuPlan's Pacifica, `initial_ego_state`), so
   the reward is the score the planner's selection would give these plans there;
+* `zero` (`zero_reward`, a control, not in the paper): 0 for every scene, so every advantage is 0 and DDPO trains
+  the regulariser α · SmoothL1(x̂_0 - x) of Eq. (5) alone; what `pdm` or a learned reward gains beyond it is the
+  reward's share of a fine-tuning gain;
 * a name added with `register_reward`: `rules`, the rule judge's score, registered from the prefs layer above
   (`gendrive.prefs.rules_reward.register`, called by the CLI);
 * a run or checkpoint directory or `pretrained:NAME`: a learned scene evaluator (§III-B), `learned_reward`.
@@ -222,7 +225,17 @@ def learned_reward(checkpoint: str, context: RewardContext) -> RewardFn:
     return reward
 
 
-REWARDS: dict[str, RewardFactory] = {"pdm": PDMReward.from_context}
+def zero_reward(context: RewardContext) -> RewardFn:
+    """The control reward `zero`: 0 for every one of the C x S scenes (the normalised advantages are then 0, and
+    only Eq. (5)'s regulariser moves the denoiser)."""
+
+    def reward(batch: dict[str, Tensor], scenes: Generation) -> Tensor:
+        return torch.zeros(scenes.states.shape[:2])
+
+    return reward
+
+
+REWARDS: dict[str, RewardFactory] = {"pdm": PDMReward.from_context, "zero": zero_reward}
 
 
 def register_reward(name: str, factory: RewardFactory) -> None:
