@@ -8,6 +8,7 @@ import json
 import logging
 import shutil
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +25,7 @@ from gendrive.sim.agents.sumo_link import libsumo_problem
 from gendrive.sim.evaluate import EvalConfig, Task, evaluate, evaluate_scenario
 from gendrive.sim.metrics import MetricContext, run_metrics
 from gendrive.sim.results import read_rows
-from gendrive.sim.simulator import SimulationConfig, Simulator
+from gendrive.sim.simulator import SimulationConfig, Simulator, initial_ego_state
 from gendrive.testing import AgentSpec, make_scenario, straight_road
 
 
@@ -207,3 +208,24 @@ def test_a_second_simulation_beside_a_running_libsumo_one_goes_over_traci(town, 
 def test_an_unknown_sumo_backend_is_refused():
     with pytest.raises(ValueError, match="sumo_backend must be one of auto, libsumo, traci"):
         SimulationConfig(agents="sumo", sumo_backend="socket")
+
+
+def test_an_ego_whose_route_move_to_xy_replaced_is_routed_on_to_its_destination(town):
+    scenario = next(iter(read_scenarios(town)))
+    log, ego_row, start = scenario.agents, scenario.ego_index, scenario.current_index
+    ego = initial_ego_state(scenario, SimulationConfig().vehicle)
+
+    def logged(step: int):  # the ego at the log's pose of `step`
+        x, y, h = (float(getattr(log, n)[ego_row, step]) for n in ("x", "y", "heading"))
+        back = ego.vehicle.rear_axle_to_center
+        return replace(ego, x=x - back * np.cos(h), y=y - back * np.sin(h), heading=h)
+
+    agents = SumoAgents(scenario, (str(town),), SimulationConfig().vehicle)
+    try:
+        vehicle = agents.link.vehicle
+        assert vehicle.getRoute(agents.ego_id)[-1] == agents.destination
+        vehicle.setRoute(agents.ego_id, [vehicle.getRoadID(agents.ego_id)])  # what moveToXY does off the route
+        agents.step(start, logged(start), logged(start + 1))
+        assert vehicle.getRoute(agents.ego_id)[-1] == agents.destination
+    finally:
+        agents.close()

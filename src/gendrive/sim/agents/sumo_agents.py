@@ -36,6 +36,7 @@ the current time) raises `SumoError` with the reason; the evaluation turns it in
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -176,6 +177,7 @@ class SumoAgents:
             raise SumoError(f"the ego vehicle {ego!r} is not in SUMO's simulation at {now:g} s ({files.config})")
         link.vehicle.setSpeedMode(ego, 0)
         link.vehicle.setLaneChangeMode(ego, 0)
+        self.destination = link.vehicle.getRoute(ego)[-1]
         link.vehicle.setLength(ego, vehicle.length)
         link.vehicle.setWidth(ego, vehicle.width)
         reach = self.config.radius + self.config.context_margin
@@ -214,9 +216,11 @@ class SumoAgents:
         link.vehicle.moveToXY(ego_id, "", -1, *front, 90.0 - np.degrees(heading), self.config.keep_route)
         link.simulationStep()
         seen = link.vehicle.getContextSubscriptionResults(ego_id) or {}
-        if ego_id not in seen:
+        # SUMO's context can leave out the ego itself (sumo-s1000000-r00000-002 at 65.6 s: the ego on e13, 8.7 m in)
+        if ego_id not in seen and ego_id not in link.vehicle.getIDList():
             now = float(link.simulation.getTime())
             raise SumoError(f"the ego vehicle {ego_id!r} left SUMO's simulation at {now:g} s")
+        self._keep_destination()
         others = [i for i in seen if i != ego_id]
         if not others:
             return
@@ -232,6 +236,20 @@ class SumoAgents:
         state = np.stack((cx, cy, heading_enu, speed * np.cos(heading_enu), speed * np.sin(heading_enu)))
         self._state[:, rows, nxt] = state[:, near]
         self._valid[rows, nxt] = True
+
+    def _keep_destination(self) -> None:
+        """Route the ego on to its logged route's last edge again where `moveToXY` replaced its route.
+
+        With keepRoute 2, `moveToXY` replaces the route by the edges it maps the ego onto whenever it maps the ego
+        off its route (in `sumo-s1000000-r00000-002` of sumo-300, onto the internal edge of the junction's other
+        turn into e13: route (e12, e13) instead of (-e19, -e7, -e4, -e1, e13, e24)); SUMO would make the ego arrive
+        at the end of e13 and remove it.
+        """
+        link, ego = self.link, self.ego_id
+        if link.vehicle.getRoute(ego)[-1] == self.destination:
+            return
+        with contextlib.suppress(link.error):  # no way on from where the planner drove: SUMO's route stays
+            link.vehicle.changeTarget(ego, self.destination)
 
     def _lengths(self, vtypes: list[str]) -> np.ndarray:
         """(A,) lengths [m] of agents of vehicle types `vtypes`, each type looked up once per run."""

@@ -143,6 +143,15 @@ class SumoLink:
         return "\n".join(self._log.read().strip().splitlines()[-lines:])
 
     @property
+    def error(self) -> type[Exception]:
+        """The exception a failed command raises (libsumo's or TraCI's `TraCIException`)."""
+        if self.backend == "libsumo":
+            return self._api.TraCIException
+        import traci
+
+        return traci.TraCIException
+
+    @property
     def vehicle(self) -> Any:
         return self._api.vehicle
 
