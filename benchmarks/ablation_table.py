@@ -39,6 +39,8 @@ ABLATIONS = (
     ("ddpo_pdm_vs_zero_v2.json", "DDPO, 300 steps: the PDM reward instead of the zero-reward control"),
     ("ddpo_pdm_alpha1_v2.json", "DDPO, PDM reward, 300 steps, alpha 1 (single)"),
     ("ddpo_pdm_alpha1_vs_zero_v2.json", "DDPO, 300 steps: PDM reward at alpha 1 instead of the zero-reward control"),
+    ("ddpo_pdm_alpha0.1_v2.json", "DDPO, PDM reward, 300 steps, alpha 0.1 (single)"),
+    ("ddpo_pdm_alpha0.1_vs_zero_v2.json", "DDPO, 300 steps: PDM reward at alpha 0.1 instead of the zero-reward one"),
     ("knn64_inference_v2.json", "v2's weights with k = 64 neighbours at inference (trained with 32)"),
     ("ft_learned_vs_ft_single_v2.json", "`sumo-small-v2-ddpo-pdm`: 16 samples + learned evaluator vs single"),
     ("ft_learned_vs_learned_v2.json", "Multiple + Learned: the fine-tuned generator instead of v2"),
