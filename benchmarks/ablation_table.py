@@ -36,6 +36,8 @@ ABLATIONS = (
     ("ddpo_pdm_alpha0_v2.json", "DDPO, PDM reward, 300 steps, no regulariser (alpha 0)"),
     ("ddpo_learned_v2.json", "DDPO, the learned reward, 200 steps at lr 1e-4 (single)"),
     ("ddpo_zero_v2.json", "DDPO control, zero reward (the regulariser alone), 300 steps (single)"),
+    ("ddpo_zero_v2_step500.json", "DDPO control, zero reward, continued to step 500 (single)"),
+    ("ddpo_zero_v2_step800.json", "DDPO control, zero reward, continued to step 800 (single)"),
     ("ddpo_pdm_vs_zero_v2.json", "DDPO, 300 steps: the PDM reward instead of the zero-reward control"),
     ("ddpo_pdm_alpha1_v2.json", "DDPO, PDM reward, 300 steps, alpha 1 (single)"),
     ("ddpo_pdm_alpha1_vs_zero_v2.json", "DDPO, 300 steps: PDM reward at alpha 1 instead of the zero-reward control"),
