@@ -43,6 +43,12 @@ ABLATIONS = (
     ("ddpo_pdm_alpha1_vs_zero_v2.json", "DDPO, 300 steps: PDM reward at alpha 1 instead of the zero-reward control"),
     ("ddpo_pdm_alpha0.1_v2.json", "DDPO, PDM reward, 300 steps, alpha 0.1 (single)"),
     ("ddpo_pdm_alpha0.1_vs_zero_v2.json", "DDPO, 300 steps: PDM reward at alpha 0.1 instead of the zero-reward one"),
+    (
+        "ddpo_pdm_alpha1_ctx_vs_zero_v2.json",
+        "DDPO, 300 steps: PDM reward, alpha 1, per-context normalisation, vs the control",
+    ),
+    ("real_ddpo_pdm_v2.json", "real-data suite: `sumo-small-v2-ddpo-pdm` instead of v2 (single)"),
+    ("real_ddpo_pdm_vs_zero_v2.json", "real-data suite: the PDM-reward fine-tune instead of the zero-reward control"),
     ("knn64_inference_v2.json", "v2's weights with k = 64 neighbours at inference (trained with 32)"),
     ("ft_learned_vs_ft_single_v2.json", "`sumo-small-v2-ddpo-pdm`: 16 samples + learned evaluator vs single"),
     ("ft_learned_vs_learned_v2.json", "Multiple + Learned: the fine-tuned generator instead of v2"),
