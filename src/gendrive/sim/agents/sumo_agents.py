@@ -183,6 +183,7 @@ class SumoAgents:
         reach = self.config.radius + self.config.context_margin
         for domain in (tc.CMD_GET_VEHICLE_VARIABLE, tc.CMD_GET_PERSON_VARIABLE):
             link.vehicle.subscribeContext(ego, domain, reach, list(_VARIABLES))
+        link.vehicle.subscribe(ego, [tc.VAR_EDGES])  # its route, read after every step without a round trip
 
     @property
     def backend(self) -> str:
@@ -246,7 +247,7 @@ class SumoAgents:
         at the end of e13 and remove it.
         """
         link, ego = self.link, self.ego_id
-        if link.vehicle.getRoute(ego)[-1] == self.destination:
+        if link.vehicle.getSubscriptionResults(ego)[tc.VAR_EDGES][-1] == self.destination:
             return
         with contextlib.suppress(link.error):  # no way on from where the planner drove: SUMO's route stays
             link.vehicle.changeTarget(ego, self.destination)
