@@ -61,6 +61,13 @@ def base(
     perturb_return: float = typer.Option(
         _D.perturb_return, "--perturb-return", min=0.1, help="Seconds until the target is back on the log."
     ),
+    ema: float = typer.Option(
+        _D.ema,
+        "--ema",
+        min=0.0,
+        max=0.99999,
+        help="Decay of the weights' moving average that checkpoints hold and validation scores (0: none, paper).",
+    ),
     no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar."),
 ) -> None:
     """Train the base diffusion model with Eq. (3); checkpoints, TensorBoard logs and metrics under --out.
@@ -75,6 +82,8 @@ def base(
         gendrive train base --data cache/womd --out runs/paper --config paper --set dropout=0.0 --max-steps 50000
 
         gendrive train base --data cache/sumo10k --out runs/sumo --config small --perturb 0.5 --perturb-lateral 1.0
+
+        gendrive train base --data cache/sumo10k --out runs/sumo-ema --config small --ema 0.999
 
         torchrun --nproc_per_node 8 -m gendrive train base --data cache/womd --out runs/paper --config paper
     """
@@ -101,6 +110,7 @@ def base(
         perturb_lateral=perturb_lateral,
         perturb_heading=perturb_heading,
         perturb_return=perturb_return,
+        ema=ema,
         progress=not no_progress,
     )
     from gendrive.train.base import train

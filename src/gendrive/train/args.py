@@ -36,6 +36,9 @@ class TrainArgs:
     weight_decay: float = 0.01
     grad_clip: float = 1.0
     """clip the gradient norm (0: off)"""
+    ema: float = 0.0
+    """decay β of the weights' moving average checkpoints hold as their model (0: none, the paper's; e.g. 0.999;
+    `gendrive.train.weight_average`)"""
     block_size: int = 1
     """consecutive cached samples read together (`BlockBatchSampler`; 1: fully shuffled)"""
     num_workers: int = 0

@@ -9,6 +9,9 @@ step). TensorBoard logs go to `OUT/tb`, every logged scalar also to `OUT/metrics
 Paper settings (§III-F): AdamW, lr 2e-4 decayed ×0.95 every 1k steps, batch 16 per GPU, 20 epochs. Weight decay
 0.01 comes from VBD (config/VBD.yaml); gradient clipping at norm 1 is ours (the paper does not say).
 
+With `--ema β` (not in the paper) the loop keeps an exponential moving average of the weights
+(`gendrive.train.weight_average`), which checkpoints hold as their model and which validation scores.
+
 Validation (`evaluate`): the Eq. (3) loss on validation batches, and S generated scenes per sample scored by
 `gendrive.train.scene_metrics` (ADE/FDE of the ego plan and all agents, minADE over S, collision and off-road
 rates, with the logged futures' rates as a reference).
@@ -41,6 +44,7 @@ from gendrive.train.args import TrainArgs
 from gendrive.train.checkpoint import checkpoint_dir, latest_checkpoint, load_checkpoint, save_checkpoint
 from gendrive.train.perturbation import EgoPerturbation, perturb_ego
 from gendrive.train.scene_metrics import MetricSums, scene_metrics
+from gendrive.train.weight_average import average_decay, new_average, update_average
 
 
 @dataclass(frozen=True)
@@ -231,11 +235,12 @@ def train(args: TrainArgs) -> dict[str, float]:
     model_config = apply_overrides(model_config, args.overrides)
     model = GenDrive(model_config).to(device)
     optimizer = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
+    average = new_average(model) if args.ema > 0 else None
     config = {"train": config_to_dict(args), "data": {"cache": str(Path(args.data).resolve()), "world_size": world}}
     step = 0
     resume_from = latest_checkpoint(out)
     if resume_from is not None:
-        step = load_checkpoint(resume_from, model, optimizer)["step"]
+        step = load_checkpoint(resume_from, model, optimizer, average)["step"]
     ddp = DistributedDataParallel(model, device_ids=[process.local_rank] if use_cuda else None) if world > 1 else model
     scalars = ScalarLog(out, lead)
     if lead:
@@ -251,13 +256,21 @@ def train(args: TrainArgs) -> dict[str, float]:
     def checkpoint() -> None:
         if lead:
             save_checkpoint(
-                out, step, model, optimizer, config, {"epoch": step // steps_per_epoch}, args.keep_checkpoints
+                out,
+                step,
+                model,
+                optimizer,
+                config,
+                {"epoch": step // steps_per_epoch},
+                args.keep_checkpoints,
+                average,
             )
 
     def validate() -> dict[str, float]:
         if len(val_set) == 0:
             return {}
-        metrics = evaluate(model, val_loader, device, args.val_samples, args.val_batches, args.seed)
+        scored = model if average is None else average
+        metrics = evaluate(scored, val_loader, device, args.val_samples, args.val_batches, args.seed)
         log({f"val/{name}": value for name, value in metrics.items()})
         return metrics
 
@@ -296,6 +309,8 @@ def train(args: TrainArgs) -> dict[str, float]:
                 loss.backward()
                 grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), args.grad_clip or float("inf"))
                 optimizer.step()
+                if average is not None:
+                    update_average(average, model, average_decay(args.ema, step))
                 step += 1
                 window_loss, window_steps = window_loss + loss.item(), window_steps + 1
 

@@ -6,7 +6,9 @@ A checkpoint is a directory `RUN/checkpoints/step-00001000/` holding
   arguments under "train"), so that `GenDrive.from_pretrained(checkpoint)` loads it directly;
 - `optimizer.safetensors` (every tensor of the optimizer state) and `optimizer.json` (the rest: param groups and
   the non-tensor state entries);
-- `state.json` (the training step and anything else the loop wants back).
+- `state.json` (the training step and anything else the loop wants back);
+- with a weight average (`gendrive.train.weight_average`), `model.safetensors` holds the average, the weights to
+  plan with, and `online.safetensors` the optimizer's own weights, which a resumed run trains on.
 
 It is written into `step-XXXXXXXX.tmp/` and renamed into place, so a directory without the suffix is complete.
 """
@@ -25,6 +27,7 @@ from gendrive.data.errors import ReadError
 from gendrive.models.generator import GenDrive
 
 PREFIX = "step-"
+ONLINE_WEIGHTS = "online.safetensors"
 
 
 def checkpoint_dir(run: str | Path, step: int) -> Path:
@@ -39,6 +42,7 @@ def save_checkpoint(
     config: dict[str, Any],
     state: dict[str, Any],
     keep: int = 3,
+    average: torch.nn.Module | None = None,
 ) -> Path:
     """Write the checkpoint of `step` and delete all but the `keep` newest ones.
 
@@ -50,6 +54,7 @@ def save_checkpoint(
         config: extra sections of `config.json` (e.g. {"train": ...}).
         state: JSON-serialisable training state.
         keep: checkpoints to keep (0 keeps all).
+        average: the weight average, written as the checkpoint's model (`model` then goes to online.safetensors).
 
     Returns:
         The checkpoint directory.
@@ -57,7 +62,9 @@ def save_checkpoint(
     final = checkpoint_dir(run, step)
     tmp = final.with_name(final.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
-    model.save_pretrained(tmp, extra_config=config)
+    (model if average is None else average).save_pretrained(tmp, extra_config=config)
+    if average is not None:
+        save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, tmp / ONLINE_WEIGHTS)
     tensors, meta = _flatten_optimizer(optimizer.state_dict())
     save_file(tensors, tmp / "optimizer.safetensors")
     (tmp / "optimizer.json").write_text(json.dumps(meta))
@@ -86,12 +93,23 @@ def latest_checkpoint(run: str | Path) -> Path | None:
     return found[-1] if found else None
 
 
-def load_checkpoint(path: str | Path, model: GenDrive, optimizer: torch.optim.Optimizer | None = None) -> dict:
-    """Load weights (and optimizer state) from a checkpoint into existing objects; returns `state.json`."""
+def load_checkpoint(
+    path: str | Path,
+    model: GenDrive,
+    optimizer: torch.optim.Optimizer | None = None,
+    average: torch.nn.Module | None = None,
+) -> dict:
+    """Load weights (and optimizer state, and the weight average) into existing objects; returns `state.json`.
+
+    `model` gets the optimizer's weights (online.safetensors when the checkpoint has them, else model.safetensors);
+    `average` gets model.safetensors, so an average started on a run saved without one starts from its weights.
+    """
     path = Path(path)
     try:
-        weights = load_file(path / "model.safetensors")
-        model.load_state_dict(weights)
+        online = path / ONLINE_WEIGHTS
+        model.load_state_dict(load_file(online if online.exists() else path / "model.safetensors"))
+        if average is not None:
+            average.load_state_dict(load_file(path / "model.safetensors"))
         if optimizer is not None:
             meta = json.loads((path / "optimizer.json").read_text())
             optimizer.load_state_dict(_unflatten_optimizer(load_file(path / "optimizer.safetensors"), meta))
