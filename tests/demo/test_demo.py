@@ -217,13 +217,14 @@ def test_an_unknown_judge_or_judge_option_stops_the_demo_before_any_stage(tmp_pa
         assert not (tmp_path / "out").exists()
 
 
-def test_demo_learning_rate_decay_and_ego_weight_reach_the_training_run(tmp_path):
+def test_demo_learning_rate_decay_ego_weight_perturbation_and_average_reach_the_training_run(tmp_path):
     from gendrive.demo.config import DemoPaths
     from gendrive.demo.pipeline import train_args
 
-    config = DemoConfig(lr=1e-3, lr_decay=0.5, lr_decay_every=300, ego_loss_weight=4.0)
+    config = DemoConfig(lr=1e-3, lr_decay=0.5, lr_decay_every=300, ego_loss_weight=4.0, perturb=0.5, ema=0.999)
     args = train_args(DemoPaths(tmp_path), config)
     assert (args.lr, args.lr_decay, args.lr_decay_every) == (1e-3, 0.5, 300)
+    assert (args.perturb, args.ema) == (0.5, 0.999)
     assert args.overrides == ("ego_loss_weight=4.0",)
     assert train_args(DemoPaths(tmp_path), DemoConfig(ego_loss_weight=1.0)).overrides == ()
     with pytest.raises(ValueError, match="lr_decay_every"):

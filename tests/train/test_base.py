@@ -8,7 +8,7 @@ from safetensors.torch import load_file
 from gendrive.features.dataset import CachedSamples
 from gendrive.models.generator import GenDrive
 from gendrive.train.base import learning_rate, train
-from gendrive.train.checkpoint import list_checkpoints
+from gendrive.train.checkpoint import ONLINE_WEIGHTS, list_checkpoints
 
 
 def test_training_writes_checkpoints_logs_and_validation_metrics(tiny_args):
@@ -59,7 +59,7 @@ def test_cli_trains_with_model_overrides_and_reports_bad_input(small_cache, tmp_
 
     args = ["train", "base", "--data", str(small_cache), "--out", str(tmp_path / "cli"), "--max-steps", "2"]
     args += ["--batch-size", "2", "--val-batches", "1", "--val-samples", "1", "--no-progress"]
-    args += ["--lr", "1e-3", "--lr-decay", "0.5", "--lr-decay-every", "1", "--log-every", "1"]
+    args += ["--lr", "1e-3", "--lr-decay", "0.5", "--lr-decay-every", "1", "--log-every", "1", "--ema", "0.9"]
     for item in tiny_overrides:
         args += ["--set", item]
     result = CliRunner().invoke(app, args)
@@ -67,7 +67,8 @@ def test_cli_trains_with_model_overrides_and_reports_bad_input(small_cache, tmp_
     assert "min_ade=" in result.output
     assert GenDrive.from_pretrained(list_checkpoints(tmp_path / "cli")[-1]).config.d_model == 32
     saved = json.loads((tmp_path / "cli" / "config.json").read_text())["train"]
-    assert (saved["lr_decay"], saved["lr_decay_every"]) == (0.5, 1)
+    assert (saved["lr_decay"], saved["lr_decay_every"], saved["ema"]) == (0.5, 1, 0.9)
+    assert (list_checkpoints(tmp_path / "cli")[-1] / ONLINE_WEIGHTS).is_file()
     logged = [json.loads(line) for line in (tmp_path / "cli" / "metrics.jsonl").read_text().splitlines()]
     assert [r["charts/lr"] for r in logged if "charts/lr" in r] == pytest.approx([1e-3, 5e-4])
     bad = CliRunner().invoke(app, [*args[:6], "--out", str(tmp_path / "bad"), "--set", "d_model=big"])

@@ -26,6 +26,12 @@ def demo_command(
     lr: float = typer.Option(_D.lr, "--lr", help="Initial learning rate."),
     lr_decay: float = typer.Option(_D.lr_decay, "--lr-decay", help="Learning rate factor every --lr-decay-every."),
     lr_decay_every: int = typer.Option(_D.lr_decay_every, "--lr-decay-every", min=1, help="Steps between decays."),
+    perturb: float = typer.Option(
+        _D.perturb, "--perturb", min=0.0, max=1.0, help="Share of egos perturbed in training (train base --perturb)."
+    ),
+    ema: float = typer.Option(
+        _D.ema, "--ema", min=0.0, max=0.99999, help="Weight moving average of the trained model (train base --ema)."
+    ),
     val_every: int = typer.Option(_D.val_every, "--val-every", min=0, help="Validate every N steps (0: at the end)."),
     samples: int = typer.Option(_D.samples, "--samples", min=2, help="Scenes per plan of the multiple-sample row."),
     cases: int = typer.Option(_D.cases, "--cases", min=0, help="BEV pictures of the N best and N worst scenarios."),
@@ -101,6 +107,8 @@ def demo_command(
         lr=lr,
         lr_decay=lr_decay,
         lr_decay_every=lr_decay_every,
+        perturb=perturb,
+        ema=ema,
         val_every=val_every,
         samples=samples,
         threads=threads,

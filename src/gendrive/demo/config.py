@@ -39,6 +39,9 @@ class DemoConfig:
         lr_decay, lr_decay_every: the step decay of the learning rate.
         ego_loss_weight: weight of the ego's steps in the Eq. (3) loss (1: the paper's loss; see
             `gendrive.models.ModelConfig.ego_loss_weight`).
+        perturb: share of moving egos placed beside their logged pose in training (`gendrive train base
+            --perturb`; 0: the paper's training, the default).
+        ema: decay of the weights' moving average the demo plans with (`gendrive train base --ema`; 0: none).
         batch_size: training samples per step.
         val_every: validate every this many steps (and at the end).
         val_batches: validation batches per validation.
@@ -92,6 +95,8 @@ class DemoConfig:
     lr_decay: float = 0.95
     lr_decay_every: int = 1000
     ego_loss_weight: float = 1.0
+    perturb: float = 0.0
+    ema: float = 0.0
     batch_size: int = 16
     val_every: int = 400
     val_batches: int = 8

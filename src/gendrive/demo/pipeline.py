@@ -226,6 +226,8 @@ def train_args(paths: DemoPaths, config: DemoConfig) -> TrainArgs:
         lr_decay=config.lr_decay,
         lr_decay_every=config.lr_decay_every,
         overrides=() if config.ego_loss_weight == 1.0 else (f"ego_loss_weight={config.ego_loss_weight}",),
+        perturb=config.perturb,
+        ema=config.ema,
         val_every=config.val_every,
         val_batches=config.val_batches,
         ckpt_every=max(config.val_every, 100),
