@@ -52,6 +52,13 @@ ABLATIONS = (
     ("knn64_inference_v2.json", "v2's weights with k = 64 neighbours at inference (trained with 32)"),
     ("ft_learned_vs_ft_single_v2.json", "`sumo-small-v2-ddpo-pdm`: 16 samples + learned evaluator vs single"),
     ("ft_learned_vs_learned_v2.json", "Multiple + Learned: the fine-tuned generator instead of v2"),
+    ("checkpoint_average_10k_13k_v2.json", "the mean of the weights of v2's run at steps 10k-13k (after the fact)"),
+    ("checkpoint_average_vs_step13000.json", "the same mean of 10k-13k instead of step 13,000 alone"),
+    ("ema_vs_online_step15000.json", "weight average (`--ema 0.999`, from 13k) instead of the weights, step 15k"),
+    ("ema_vs_online_step20000.json", "weight average instead of the optimizer's weights, same run, step 20k"),
+    ("ema_15000_v2.json", "v2's run resumed with `--ema 0.999`: the average at step 15,000 instead of v2"),
+    ("ema_20000_v2.json", "v2's run resumed with `--ema 0.999`: the average at step 20,000 instead of v2"),
+    ("real_ema_20000_v2.json", "real-data suite: the average at step 20,000 instead of v2 (single)"),
 )
 
 
