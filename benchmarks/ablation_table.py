@@ -59,6 +59,10 @@ ABLATIONS = (
     ("ema_15000_v2.json", "v2's run resumed with `--ema 0.999`: the average at step 15,000 instead of v2"),
     ("ema_20000_v2.json", "v2's run resumed with `--ema 0.999`: the average at step 20,000 instead of v2"),
     ("real_ema_20000_v2.json", "real-data suite: the average at step 20,000 instead of v2 (single)"),
+    ("demo_model_perturb_sumo300.json", "the demo's model (2000 steps): `--perturb 0.5` instead of the paper's"),
+    ("demo_model_ema_sumo300.json", "the demo's model: `--ema 0.999` (its default now) instead of the paper's"),
+    ("demo_model_perturb_ema_sumo300.json", "the demo's model: `--perturb 0.5 --ema 0.999` instead of the paper's"),
+    ("demo_model_perturb_on_ema_sumo300.json", "the demo's model: `--perturb 0.5` added to `--ema 0.999`"),
 )
 
 

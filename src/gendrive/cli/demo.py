@@ -27,10 +27,14 @@ def demo_command(
     lr_decay: float = typer.Option(_D.lr_decay, "--lr-decay", help="Learning rate factor every --lr-decay-every."),
     lr_decay_every: int = typer.Option(_D.lr_decay_every, "--lr-decay-every", min=1, help="Steps between decays."),
     perturb: float = typer.Option(
-        _D.perturb, "--perturb", min=0.0, max=1.0, help="Share of egos perturbed in training (train base --perturb)."
+        _D.perturb,
+        "--perturb",
+        min=0.0,
+        max=1.0,
+        help="Share of egos perturbed in training (--perturb of train base; 0: paper).",
     ),
     ema: float = typer.Option(
-        _D.ema, "--ema", min=0.0, max=0.99999, help="Weight moving average of the trained model (train base --ema)."
+        _D.ema, "--ema", min=0.0, max=0.99999, help="Weight average of the trained model (train base --ema; 0: paper)."
     ),
     val_every: int = typer.Option(_D.val_every, "--val-every", min=0, help="Validate every N steps (0: at the end)."),
     samples: int = typer.Option(_D.samples, "--samples", min=2, help="Scenes per plan of the multiple-sample row."),
@@ -91,6 +95,8 @@ def demo_command(
         --ddpo-scenes 4 --ddpo-samples-per-context 2
 
         gendrive demo --out runs/demo --no-reactive
+
+        gendrive demo --out runs/demo-paper --ema 0
 
         gendrive demo --out runs/demo --pretrained ""
     """

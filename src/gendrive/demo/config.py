@@ -40,8 +40,11 @@ class DemoConfig:
         ego_loss_weight: weight of the ego's steps in the Eq. (3) loss (1: the paper's loss; see
             `gendrive.models.ModelConfig.ego_loss_weight`).
         perturb: share of moving egos placed beside their logged pose in training (`gendrive train base
-            --perturb`; 0: the paper's training, the default).
-        ema: decay of the weights' moving average the demo plans with (`gendrive train base --ema`; 0: none).
+            --perturb`; 0, the default, is the paper's training).
+        ema: decay of the weights' moving average the demo plans with (`gendrive train base --ema`; 0: none, the
+            paper's). 0.999, the default and a deviation from the paper, lifted the demo's model on sumo-300 from
+            0.185 to 0.256 single (+0.070 [+0.03, +0.11], p < 0.001) at the same 2000 steps; `perturb` 0.5 alone
+            gave 0.232 and on top of the average 0.260, +0.004 (p = 0.81) (`benchmarks/demo_base_model.py`, README).
         batch_size: training samples per step.
         val_every: validate every this many steps (and at the end).
         val_batches: validation batches per validation.
@@ -96,7 +99,7 @@ class DemoConfig:
     lr_decay_every: int = 1000
     ego_loss_weight: float = 1.0
     perturb: float = 0.0
-    ema: float = 0.0
+    ema: float = 0.999
     batch_size: int = 16
     val_every: int = 400
     val_batches: int = 8
