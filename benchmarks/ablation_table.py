@@ -63,6 +63,7 @@ ABLATIONS = (
     ("demo_model_ema_sumo300.json", "the demo's model: `--ema 0.999` (its default now) instead of the paper's"),
     ("demo_model_perturb_ema_sumo300.json", "the demo's model: `--perturb 0.5 --ema 0.999` instead of the paper's"),
     ("demo_model_perturb_on_ema_sumo300.json", "the demo's model: `--perturb 0.5` added to `--ema 0.999`"),
+    ("demo_model_knn64_sumo300.json", "the demo's model (`--ema 0.999`) trained with k = 64 neighbours instead of 32"),
 )
 
 
