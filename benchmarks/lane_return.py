@@ -21,10 +21,9 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
 import torch
 
-from gendrive.features.dataset import CachedSamples
+from checkpoint_probe import validation_batch, write_runs
 from gendrive.features.spec import AgentFeature, FutureFeature, MapFeature
 from gendrive.models.generator import GenDrive
 from gendrive.planning.gendrive_planner import resolve_checkpoint
@@ -73,18 +72,13 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    data = CachedSamples(args.cache, "val")
-    rows = np.sort(np.random.default_rng(args.seed).choice(len(data), min(args.samples, len(data)), replace=False))
-    batch = {k: torch.as_tensor(v) for k, v in data.read(rows).items()}
+    batch = validation_batch(args.cache, args.samples, args.seed)
     facts = machine()
     results = [probe(c, batch, args.offset, args.seed) for c in args.checkpoint]
     for r in results:
         print(json.dumps(r))
-    previous = json.loads(OUT.read_text()) if OUT.exists() else {}
-    runs = {r["checkpoint"]: r for r in previous.get("runs", [])} | {r["checkpoint"]: r for r in results}
     settings = {"cache": args.cache, "samples": args.samples, "offset_m": args.offset, "seed": args.seed}
-    payload = {"settings": settings, "machine": facts, "runs": list(runs.values())}
-    OUT.write_text(json.dumps(payload, indent=2) + "\n")
+    write_runs(OUT, settings, facts, results)
 
 
 if __name__ == "__main__":

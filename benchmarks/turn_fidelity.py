@@ -17,15 +17,14 @@ Writes benchmarks/results/turn_fidelity.json (one entry per checkpoint) with the
 from __future__ import annotations
 
 import argparse
-import json
 import math
 from pathlib import Path
 
-import numpy as np
 import torch
 
-from gendrive.features.dataset import CachedSamples
+from checkpoint_probe import validation_batch, write_runs
 from gendrive.features.spec import AgentFeature, FutureFeature
+from gendrive.models.frames import to_local, wrap_angle
 from gendrive.models.generator import GenDrive
 from gendrive.planning.gendrive_planner import resolve_checkpoint
 from machine_facts import machine
@@ -35,13 +34,9 @@ SPEED_BINS = ((0.0, 2.0), (2.0, 8.0), (8.0, 14.0), (14.0, math.inf))
 STRAIGHT_RAD = 0.05
 
 
-def wrap(angle: torch.Tensor) -> torch.Tensor:
-    return torch.remainder(angle + math.pi, 2 * math.pi) - math.pi
-
-
 def turn(states: torch.Tensor) -> torch.Tensor:
     """Heading change from the first to the last step of (..., T, 4) states [rad]."""
-    return wrap(states[..., -1, FutureFeature.HEADING] - states[..., 0, FutureFeature.HEADING])
+    return wrap_angle(states[..., -1, FutureFeature.HEADING] - states[..., 0, FutureFeature.HEADING])
 
 
 def errors(generated: torch.Tensor, logged: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -52,15 +47,14 @@ def errors(generated: torch.Tensor, logged: torch.Tensor) -> dict[str, torch.Ten
         logged: (B, T, 4) the logged ego future.
     """
     heading = logged[:, None, :, FutureFeature.HEADING]
-    d = generated[..., :2] - logged[:, None, :, :2]
-    cos, sin = torch.cos(heading), torch.sin(heading)
-
+    local = to_local(generated[..., :2], logged[:, None, :, :2], heading)
+    plan_turn = turn(generated)
     return {
-        "lon": d[..., 0] * cos + d[..., 1] * sin,
-        "lat": -d[..., 0] * sin + d[..., 1] * cos,
-        "heading": wrap(generated[..., FutureFeature.HEADING] - heading),
-        "turn": turn(generated),
-        "log_turn": turn(logged)[:, None].expand_as(turn(generated)),
+        "lon": local[..., 0],
+        "lat": local[..., 1],
+        "heading": wrap_angle(generated[..., FutureFeature.HEADING] - heading),
+        "turn": plan_turn,
+        "log_turn": turn(logged)[:, None].expand_as(plan_turn),
     }
 
 
@@ -103,9 +97,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    data = CachedSamples(args.cache, "val")
-    rows = np.sort(np.random.default_rng(args.seed).choice(len(data), min(args.samples, len(data)), replace=False))
-    batch = {k: torch.as_tensor(v) for k, v in data.read(rows).items()}
+    batch = validation_batch(args.cache, args.samples, args.seed)
     facts = machine()
     results = []
     for checkpoint in args.checkpoint:
@@ -116,10 +108,8 @@ def main() -> None:
             f"{fast['log_turn_rad']:.3f} rad, |lat| 5 s {fast['abs_lat_5s_m']:.2f} m; all |lat| 5 s "
             f"{results[-1]['all']['abs_lat_5s_m']:.2f} m"
         )
-    previous = json.loads(OUT.read_text()) if OUT.exists() else {}
-    runs = {r["checkpoint"]: r for r in previous.get("runs", [])} | {r["checkpoint"]: r for r in results}
     settings = {"cache": args.cache, "samples": args.samples, "seed": args.seed, "scenes_per_sample": 2}
-    OUT.write_text(json.dumps({"settings": settings, "machine": facts, "runs": list(runs.values())}, indent=2) + "\n")
+    write_runs(OUT, settings, facts, results)
 
 
 if __name__ == "__main__":
