@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load_file
 from torch import Tensor, nn
 
 from gendrive.data.errors import ReadError
@@ -41,7 +41,7 @@ from gendrive.features.spec import AgentFeature, FutureFeature, MapElement
 from gendrive.models.config import EvaluatorConfig, ModelConfig, config_differences
 from gendrive.models.encoder import AgentHistoryEncoder, PolylineEncoder, QueryCentricLayer, polyline_anchor
 from gendrive.models.frames import relative_pose
-from gendrive.models.generator import CONFIG_FILE, WEIGHTS_FILE
+from gendrive.models.generator import CONFIG_FILE, WEIGHTS_FILE, save_weights
 from gendrive.models.hub import is_pretrained, pretrained_path
 from gendrive.models.layers import MLP, CrossAttention, NeighborAttention, RelationEmbedding
 
@@ -234,7 +234,7 @@ class SceneEvaluator(nn.Module):
         """Write `model.safetensors` and `config.json` ({"evaluator": ..., **extra_config}) into `directory`."""
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
-        save_file({k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}, directory / WEIGHTS_FILE)
+        save_weights(self, directory / WEIGHTS_FILE)
         config = {CONFIG_KEY: self.config.to_dict(), **(extra_config or {})}
         (directory / CONFIG_FILE).write_text(json.dumps(config, indent=2) + "\n")
 

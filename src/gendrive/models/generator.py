@@ -34,6 +34,12 @@ from gendrive.models.frames import wrap_angle
 WEIGHTS_FILE = "model.safetensors"
 CONFIG_FILE = "config.json"
 
+
+def save_weights(module: torch.nn.Module, path: str | Path) -> None:
+    """Write a module's state dict to a safetensors file (on the CPU, contiguous)."""
+    save_file({k: v.detach().cpu().contiguous() for k, v in module.state_dict().items()}, path)
+
+
 #: A differentiable cost of generated scenes: states (B, S, N_a, T_f, 4) -> (B, S) (lower is better).
 StateCost = Callable[[Tensor], Tensor]
 
@@ -268,7 +274,7 @@ class GenDrive(nn.Module):
         """Write `model.safetensors` and `config.json` ({"model": ..., **extra_config}) into `directory`."""
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
-        save_file({k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}, directory / WEIGHTS_FILE)
+        save_weights(self, directory / WEIGHTS_FILE)
         config = {"model": self.config.to_dict(), **(extra_config or {})}
         (directory / CONFIG_FILE).write_text(json.dumps(config, indent=2) + "\n")
 

@@ -24,7 +24,7 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from gendrive.data.errors import ReadError
-from gendrive.models.generator import GenDrive
+from gendrive.models.generator import GenDrive, save_weights
 
 PREFIX = "step-"
 ONLINE_WEIGHTS = "online.safetensors"
@@ -64,7 +64,7 @@ def save_checkpoint(
     shutil.rmtree(tmp, ignore_errors=True)
     (model if average is None else average).save_pretrained(tmp, extra_config=config)
     if average is not None:
-        save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, tmp / ONLINE_WEIGHTS)
+        save_weights(model, tmp / ONLINE_WEIGHTS)
     tensors, meta = _flatten_optimizer(optimizer.state_dict())
     save_file(tensors, tmp / "optimizer.safetensors")
     (tmp / "optimizer.json").write_text(json.dumps(meta))
