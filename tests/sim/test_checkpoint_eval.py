@@ -114,5 +114,11 @@ def test_a_finished_evaluation_is_reused_only_with_the_same_settings(tmp_path):
     assert reused and again == json.loads((tmp_path / "eval" / "summary.json").read_text())
     assert again["score"] == first["score"]
     assert finished_summary(replace(config, tracker="ilqr"), tmp_path / "eval") is None
+    assert finished_summary(replace(config, horizon_s=4.0), tmp_path / "eval") is None
+    summary = json.loads((tmp_path / "eval" / "summary.json").read_text())
+    del summary["config"]["eval"]["horizon_s"]  # written before the setting existed: the default, the whole scene
+    (tmp_path / "eval" / "summary.json").write_text(json.dumps(summary))
+    assert finished_summary(config, tmp_path / "eval") is not None
+    assert finished_summary(replace(config, horizon_s=4.0), tmp_path / "eval") is None
     (tmp_path / "eval" / "summary.json").write_text("{")  # a damaged summary is not a finished evaluation
     assert finished_summary(config, tmp_path / "eval") is None

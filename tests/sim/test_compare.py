@@ -96,3 +96,12 @@ def test_cli_prints_the_verdict_and_writes_json(tmp_path):
     saved = json.loads(out.read_text())
     assert saved["overall"]["score"]["significant"] and saved["bootstrap"]["resamples"] == 2000
     assert set(saved["by_type"]) == set(TYPES)
+
+
+def test_runs_simulated_over_other_horizons_are_compared_with_a_warning(tmp_path):
+    a = _base()
+    a_dir, b_dir = write_run(tmp_path / "a", a), write_run(tmp_path / "b", a)
+    (b_dir / "summary.json").write_text(json.dumps({"planner": "p", "config": {"eval": {"horizon_s": 8.0}}}))
+    warnings = compare_runs(a_dir, b_dir).warnings
+    assert any("run A is simulated to the scenario's end and run B 8 s" in w for w in warnings)
+    assert not compare_runs(a_dir, write_run(tmp_path / "c", a)).warnings

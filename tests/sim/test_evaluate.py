@@ -104,3 +104,14 @@ def test_scenes_with_no_future_are_one_class_with_their_count_not_errors(dataset
     rows = {r["scenario_id"]: r for r in csv.DictReader((tmp_path / "scenarios.csv").open())}
     assert rows["no_future"]["skipped"] == "no future to simulate" and rows["no_future"]["error"] == ""
     assert rows["free"]["skipped"] == "" and rows["free"]["score"] != ""
+
+
+def test_cli_horizon_is_saved_with_the_results(dataset, tmp_path):
+    out = tmp_path / "cli"
+    command = ["eval", "--data", str(dataset), "--planner", "constant_velocity", "--tracker", "lqr", "--out", str(out)]
+    result = CliRunner().invoke(app, [*command, "--horizon", "2"])
+    assert result.exit_code == 0, result.output
+    config = json.loads((out / "config.json").read_text())
+    assert config["eval"]["horizon_s"] == 2.0 and config["simulation"]["horizon_s"] == 2.0
+    refused = CliRunner().invoke(app, [*command, "--horizon", "0"])
+    assert refused.exit_code == 2 and "--horizon" in refused.output

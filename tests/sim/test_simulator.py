@@ -45,3 +45,20 @@ class ShortPlanner(Planner):
 def test_too_short_a_plan_is_an_error_naming_the_planner():
     with pytest.raises(SimulationError, match="short"):
         Simulator().run(scenario(), ShortPlanner())
+
+
+def test_a_horizon_stops_the_loop_and_cuts_the_log_it_is_scored_against():
+    s = scenario()
+    history = Simulator(SimulationConfig(tracker="lqr", horizon_s=4.0)).run(s, get_planner("log_replay"))
+    assert history.num_samples == 41 and history.steps[-1] == s.current_index + 40
+    assert history.scenario.num_steps == s.current_index + 41  # the metrics see the same 4 s of the log
+    assert history.scenario.traffic_lights.state.shape[1] == history.scenario.num_steps
+    np.testing.assert_array_equal(history.scenario.agents.x, s.agents.x[:, : s.current_index + 41])
+    longer = Simulator(SimulationConfig(tracker="lqr", horizon_s=60.0)).run(s, get_planner("log_replay"))
+    assert longer.num_samples == s.num_steps - s.current_index  # a horizon past the end runs the whole scenario
+
+
+@pytest.mark.parametrize("horizon", [0.0, -1.0])
+def test_a_horizon_that_is_not_positive_is_refused(horizon):
+    with pytest.raises(ValueError, match="horizon_s must be positive"):
+        SimulationConfig(horizon_s=horizon)

@@ -57,6 +57,13 @@ def eval_command(
     ),
     ray: str = typer.Option(None, "--ray", help="Ray cluster address (needs pip install 'gendrive[ray]')."),
     limit: int = typer.Option(None, "--limit", help="Evaluate only the first K scenarios."),
+    horizon: float = typer.Option(
+        None,
+        "--horizon",
+        min=0.1,
+        help="Simulate at most this many seconds after each scenario's current time, the log cut there too "
+        "[default: to each scenario's end]; e.g. 8 to score a 15 s suite like 8 s WOMD scenes.",
+    ),
     format: str = typer.Option(None, "--format", "-f", help="Force the input format."),
     source_option: list[str] = source_option_flag(),
     render_worst: int = typer.Option(
@@ -84,6 +91,8 @@ def eval_command(
         gendrive eval --data runs/synth --planner idm -j 2 --render-worst 3 --out runs/eval/idm
 
         gendrive eval --data runs/synth --planner constant_velocity --tracker lqr -j 2 --limit 20 --out runs/eval/cv
+
+        gendrive eval --bench sumo-300 --planner idm --horizon 8 -j 2 --out runs/eval/sumo-300/idm-8s
 
         gendrive eval --data runs/demo/data/eval --planner gendrive --checkpoint runs/demo/train --samples 16
         --planner-option select=pdm --planner-option threads=1 -j 2 --out runs/eval/gendrive16
@@ -113,6 +122,7 @@ def eval_command(
         workers=workers,
         ray_address=ray,
         limit=limit,
+        horizon_s=horizon,
         format=format,
         source_options=tuple(source_option),
         bench=folder is not None,

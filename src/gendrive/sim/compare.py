@@ -148,6 +148,10 @@ def compare_runs(run_a: str | Path, run_b: str | Path, config: BootstrapConfig =
             f"run A is scored {aggregations[0]} and run B {aggregations[1]}: the differences include what reactive "
             "agents change, not only the planners"
         )
+    horizons = [s.get("config", {}).get("eval", {}).get("horizon_s") for s in (summary_a, summary_b)]
+    if horizons[0] != horizons[1]:
+        spans = [f"{h:g} s" if h is not None else "to the scenario's end" for h in horizons]
+        warnings.append(f"run A is simulated {spans[0]} and run B {spans[1]}: the differences include the horizon's")
     disagree = sum(scenario_types(a[k]) != scenario_types(b[k]) for k in paired)
     if disagree:
         warnings.append(f"{disagree} paired scenarios have other types in run B; types are taken from run A")

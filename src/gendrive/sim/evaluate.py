@@ -72,6 +72,8 @@ class EvalConfig:
         source_options: reader options for raw files, `FORMAT.KEY=VALUE` strings (`Source.with_options`, e.g.
             `av2_sensor.future=15`); none for a converted dataset.
         bench: `data` is a benchmark (`gendrive.sim.bench`): verified first, its listed scenarios evaluated.
+        horizon_s: simulate at most this long after each scenario's current time (`SimulationConfig.horizon_s`);
+            None runs every scenario to its end.
         bootstrap: how the summary's intervals are computed.
     """
 
@@ -89,6 +91,7 @@ class EvalConfig:
     format: str | None = None
     source_options: tuple[str, ...] = ()
     bench: bool = False
+    horizon_s: float | None = None
     bootstrap: BootstrapConfig = field(default_factory=BootstrapConfig)
 
     def simulation(self) -> SimulationConfig:
@@ -96,7 +99,11 @@ class EvalConfig:
             raise ValueError(f"replan_hz must be positive, got {self.replan_hz}")
         roots = sumo_roots(self) if self.agents == "sumo" else ()
         return SimulationConfig(
-            replan_interval_s=1.0 / self.replan_hz, tracker=self.tracker, agents=self.agents, sumo_roots=roots
+            replan_interval_s=1.0 / self.replan_hz,
+            tracker=self.tracker,
+            agents=self.agents,
+            sumo_roots=roots,
+            horizon_s=self.horizon_s,
         )
 
     def planner_options(self) -> dict[str, Any]:

@@ -3,14 +3,15 @@ same settings (Table I rows, Table III sweeps: a rerun carries on with the rows 
 
 An evaluation has finished when its `summary.json` is there (`gendrive.sim.evaluate.evaluate` writes it last);
 it was made with the same settings when the `eval` settings the summary records equal the asked ones, leaving out
-how the work was spread (`workers`, `ray_address`: the results do not depend on them).
+how the work was spread (`workers`, `ray_address`: the results do not depend on them); a setting added to
+`EvalConfig` after the summary was written counts as its default there (`horizon_s`: the whole scenario).
 """
 
 from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from dataclasses import asdict
+from dataclasses import MISSING, asdict, fields
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +37,8 @@ def finished_summary(config: EvalConfig, out: str | Path) -> dict[str, Any] | No
     except (OSError, ValueError, KeyError, TypeError):
         return None
     asked = json.loads(json.dumps(asdict(config), default=str))
-    return summary if _settings(stored) == _settings(asked) else None
+    defaults = {f.name: f.default for f in fields(EvalConfig) if f.default is not MISSING}
+    return summary if _settings({**defaults, **stored}) == _settings(asked) else None
 
 
 def evaluate_once(

@@ -56,6 +56,9 @@ class SimulationConfig:
             a benchmark's `scenarios/`), absolute.
         sumo_backend: how SUMO is driven (`sumo`): `auto` (libsumo where it can be used, else TraCI), `libsumo` or
             `traci` (`gendrive.sim.agents.sumo_link`): the same SUMO, the same trajectories.
+        horizon_s: stop the closed loop this long after the current time [s] (None: at the scenario's last step).
+            The scenario is cut there (`cut_after`), so the metrics score the same span of the log: suites whose
+            scenarios last 15 s (nuPlan, SUMO) and 8 s (WOMD) can be compared at one horizon.
     """
 
     replan_interval_s: float = 1.0
@@ -64,8 +67,11 @@ class SimulationConfig:
     agents: str = "log"
     sumo_roots: tuple[str, ...] = ()
     sumo_backend: str = "auto"
+    horizon_s: float | None = None
 
     def __post_init__(self) -> None:
+        if self.horizon_s is not None and not self.horizon_s > 0:
+            raise ValueError(f"horizon_s must be positive (or None for the whole scenario), got {self.horizon_s}")
         if self.agents not in AGENT_MODELS:
             raise ValueError(f"agents must be one of {', '.join(AGENT_MODELS)}, got {self.agents!r}")
         if self.sumo_backend not in SUMO_BACKENDS:
@@ -99,6 +105,15 @@ def initial_ego_state(scenario: Scenario, vehicle: VehicleParameters) -> EgoStat
     )
 
 
+def cut_after(scenario: Scenario, horizon_s: float) -> Scenario:
+    """The scenario without its steps more than `horizon_s` after the current one (unchanged if it is shorter)."""
+    last = scenario.current_index + max(1, round(horizon_s / scenario.dt))
+    if last >= scenario.num_steps - 1:
+        return scenario
+    lights = replace(scenario.traffic_lights, state=scenario.traffic_lights.state[:, : last + 1])
+    return replace(scenario, agents=scenario.agents.slice_steps(0, last + 1), traffic_lights=lights)
+
+
 def observe(scenario: Scenario, step: int, history: EgoState) -> Scenario:
     """The scene cut at `step`, with the ego's track from `scenario.current_index` on replaced by `history`."""
     tracks = scenario.agents.slice_steps(0, step + 1)
@@ -129,8 +144,10 @@ class Simulator:
         self.bicycle = KinematicBicycleModel()
 
     def run(self, scenario: Scenario, planner: Planner) -> SimulationHistory:
-        """Simulate `scenario` from its current step to its end with `planner`."""
+        """Simulate `scenario` from its current step to its end (or `horizon_s` after it) with `planner`."""
         cfg, dt = self.config, scenario.dt
+        if cfg.horizon_s is not None:
+            scenario = cut_after(scenario, cfg.horizon_s)
         start, end = scenario.current_index, scenario.num_steps - 1
         if not has_future(scenario):
             raise SimulationError(f"scenario {scenario.scenario_id!r} has {NO_FUTURE}")
