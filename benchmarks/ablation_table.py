@@ -64,6 +64,17 @@ ABLATIONS = (
     ("demo_model_perturb_ema_sumo300.json", "the demo's model: `--perturb 0.5 --ema 0.999` instead of the paper's"),
     ("demo_model_perturb_on_ema_sumo300.json", "the demo's model: `--perturb 0.5` added to `--ema 0.999`"),
     ("demo_model_knn64_sumo300.json", "the demo's model (`--ema 0.999`) trained with k = 64 neighbours instead of 32"),
+    ("demo_model_4k_sumo300.json", "the demo's model: 4000 steps instead of 2000 (same schedule, same data)"),
+    ("demo_model_medium_sumo300.json", "the demo's model: `--config medium` (2.4 M parameters) instead of small"),
+    ("demo_model_medium_vs_4k_sumo300.json", "medium at 2000 steps instead of small at 4000 (more wall time)"),
+    ("ddpo_pdm_alpha1_v2_step800.json", "DDPO, PDM reward, alpha 1, continued to step 800 (single)"),
+    ("ddpo_pdm_alpha1_v2_step1000.json", "DDPO, PDM reward, alpha 1, continued to step 1000 (single)"),
+    ("ddpo_pdm_alpha1_v2_step1000_vs_300.json", "DDPO, PDM reward, alpha 1: step 1000 instead of step 300"),
+    ("horizon_8s_v2.json", "v2 simulated 8 s (`--horizon 8`) instead of to the scenario's end (15 s)"),
+    ("demo_recipe_cache10k_sumo300.json", "the demo's recipe, 4000 steps: the 10k-scenario cache instead of the 600"),
+    ("ddpo_pdm_alpha1_ema20k.json", "DDPO, PDM reward, alpha 1, 300 steps from the average at 20k (vs that base)"),
+    ("ddpo_pdm_alpha1_ema20k_vs_v2.json", "the same fine-tune of the average at 20k instead of v2"),
+    ("ddpo_pdm_alpha1_ema20k_vs_v2_ft.json", "DDPO alpha 1, 300 steps: from the average at 20k instead of from v2"),
 )
 
 
