@@ -75,6 +75,11 @@ ABLATIONS = (
     ("ddpo_pdm_alpha1_ema20k.json", "DDPO, PDM reward, alpha 1, 300 steps from the average at 20k (vs that base)"),
     ("ddpo_pdm_alpha1_ema20k_vs_v2.json", "the same fine-tune of the average at 20k instead of v2"),
     ("ddpo_pdm_alpha1_ema20k_vs_v2_ft.json", "DDPO alpha 1, 300 steps: from the average at 20k instead of from v2"),
+    ("ddpo_zero_alpha1_ema20k.json", "DDPO control, zero reward, alpha 1, 300 steps from the average at 20k (vs base)"),
+    (
+        "ddpo_pdm_alpha1_ema20k_vs_zero.json",
+        "from the average at 20k: the PDM reward instead of the zero-reward control",
+    ),
 )
 
 
