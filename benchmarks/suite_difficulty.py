@@ -18,7 +18,6 @@ Writes the JSON with the machine facts; prints one table per suite.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 from pathlib import Path
@@ -27,6 +26,7 @@ import numpy as np
 
 from gendrive.data.errors import ReadError
 from gendrive.sim.bench.manifest import load_benchmark
+from gendrive.sim.results import is_scored, read_rows
 from machine_facts import machine
 
 OUT = Path(__file__).parent / "results" / "suite_difficulty.json"
@@ -54,18 +54,12 @@ def ego_task(scenario) -> dict[str, float]:
 
 
 def read_results(folder: Path) -> dict[str, dict[str, float]]:
-    """Scenario id -> the scored rows of a `gendrive eval` result folder (errored or skipped rows left out)."""
-    rows = {}
-    with open(folder / "scenarios.csv", newline="") as f:
-        for row in csv.DictReader(f):
-            if row.get("error") or not row.get("score"):  # errored, or skipped (nothing to simulate)
-                continue
-            rows[row["scenario_id"]] = {
-                "score": float(row["score"]),
-                "drivable": float(row["drivable_area_compliance"]),
-                "no_collision": float(row["no_ego_at_fault_collisions"]),
-            }
-    return rows
+    """Scenario id -> score and drivable-area compliance of the scored rows of a `gendrive eval` result folder."""
+    return {
+        row["scenario_id"]: {"score": row["score"], "drivable": row["drivable_area_compliance"]}
+        for row in read_rows(folder / "scenarios.csv")
+        if is_scored(row)
+    }
 
 
 def binned(rows: list[dict], key: str, bins: tuple[tuple[float, float], ...]) -> list[dict]:
@@ -138,7 +132,7 @@ def main() -> None:
     for name, bench, result in args.suite:
         try:
             entry = summarise(name, bench, result)
-        except (ReadError, FileNotFoundError) as exc:
+        except ReadError as exc:
             raise SystemExit(f"{name}: {exc}") from exc
         print_table(entry)
         entries.append(entry)

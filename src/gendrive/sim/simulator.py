@@ -105,18 +105,22 @@ def initial_ego_state(scenario: Scenario, vehicle: VehicleParameters) -> EgoStat
     )
 
 
-def cut_after(scenario: Scenario, horizon_s: float) -> Scenario:
-    """The scenario without its steps more than `horizon_s` after the current one (unchanged if it is shorter)."""
-    last = scenario.current_index + max(1, round(horizon_s / scenario.dt))
-    if last >= scenario.num_steps - 1:
-        return scenario
+def through(scenario: Scenario, last: int) -> Scenario:
+    """The scenario's steps up to and including `last` (agents and traffic lights; the current step unchanged)."""
     lights = replace(scenario.traffic_lights, state=scenario.traffic_lights.state[:, : last + 1])
     return replace(scenario, agents=scenario.agents.slice_steps(0, last + 1), traffic_lights=lights)
 
 
+def cut_after(scenario: Scenario, horizon_s: float) -> Scenario:
+    """The scenario without its steps more than `horizon_s` after the current one (unchanged if it is shorter)."""
+    last = scenario.current_index + max(1, round(horizon_s / scenario.dt))
+    return scenario if last >= scenario.num_steps - 1 else through(scenario, last)
+
+
 def observe(scenario: Scenario, step: int, history: EgoState) -> Scenario:
     """The scene cut at `step`, with the ego's track from `scenario.current_index` on replaced by `history`."""
-    tracks = scenario.agents.slice_steps(0, step + 1)
+    cut = through(scenario, step)
+    tracks = cut.agents
     row, start = scenario.ego_index, scenario.current_index
     fields = {name: getattr(tracks, name).copy() for name in ("x", "y", "heading", "vx", "vy", "valid")}
     heading = history.heading
@@ -132,8 +136,7 @@ def observe(scenario: Scenario, step: int, history: EgoState) -> Scenario:
     agents = AgentTracks(
         **{**{n: getattr(tracks, n) for n in ("ids", "types", "height")}, **fields}, length=length, width=width
     )
-    lights = replace(scenario.traffic_lights, state=scenario.traffic_lights.state[:, : step + 1])
-    return replace(scenario, agents=agents, traffic_lights=lights, current_index=step)
+    return replace(cut, agents=agents, current_index=step)
 
 
 class Simulator:
