@@ -90,8 +90,8 @@ def demo_command(
         gendrive demo --out runs/demo --judge vlm -O base_url=http://127.0.0.1:8000/v1 -O model=qwen2-vl
         -O no_key=true
 
-        gendrive demo --out /tmp/tiny --scenarios 8 --train-steps 5 --eval-scenarios 2 --samples 2 --cases 1
-        --anchors 4 --pref-scenes 2 --pairs 6 --min-discrepancy 0 --reward-steps 2 --reward-batch 4 --ddpo-steps 1
+        gendrive demo --out /tmp/tiny --scenarios 8 --train-steps 60 --eval-scenarios 2 --samples 2 --cases 1
+        --anchors 4 --pref-scenes 3 --pairs 6 --min-discrepancy 0 --reward-steps 2 --reward-batch 4 --ddpo-steps 1
         --ddpo-scenes 4 --ddpo-samples-per-context 2
 
         gendrive demo --out runs/demo --no-reactive
