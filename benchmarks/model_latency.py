@@ -9,17 +9,21 @@ C repeated S times). Both are timed in the same process, alternately, `--repeats
 time and best CPU time of this process, and their ratios (what the README quotes). Also measured: the encoder and
 one denoising step alone, FLOPs per plan (`torch.utils.flop_counter.FlopCounterMode`: matmuls and attention;
 elementwise work is not counted) and the achieved FLOP/s against the machine's dense matmul throughput, and, with
-`--compile`, `torch.compile` of the encoder and the denoiser (its compile time too). Machine facts (`lscpu` model
-and flags, load average before and after) are written with the figures to `benchmarks/results/model_latency.json`.
+`--compile`, `torch.compile` of the encoder and the denoiser (its compile time too), and with `--int8`, dynamic int8
+quantisation of the Linear layers (`torch.ao.quantization.quantize_dynamic`, fbgemm's VNNI kernels). Machine facts
+(`lscpu` model and flags, load average before and after) are written with the figures to
+`benchmarks/results/model_latency.json`.
 
     python benchmarks/model_latency.py                          # CPU, and CUDA when available
     python benchmarks/model_latency.py --device cpu --threads 1 --compile   # one thread, and torch.compile
+    python benchmarks/model_latency.py --device cpu --threads 1 --int8 --out benchmarks/results/model_latency_int8.json
     python benchmarks/model_latency.py --device cuda --repeats 20
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import os
 import platform
@@ -202,7 +206,7 @@ def flops_of(fn: Callable[[], object]) -> int:
     return counter.get_total_flops()
 
 
-def bench_device(device: torch.device, repeats: int, samples: list[int], compile_: bool) -> dict:
+def bench_device(device: torch.device, repeats: int, samples: list[int], compile_: bool, int8: bool) -> dict:
     torch.manual_seed(0)
     config = ModelConfig.paper()
     model = GenDrive(config).to(device).eval()
@@ -248,6 +252,8 @@ def bench_device(device: torch.device, repeats: int, samples: list[int], compile
         result[f"plan_S{S}"] = entry
     if compile_:
         result["compiled"] = bench_compiled(model, batch, device, repeats, samples)
+    if int8:
+        result["int8"] = bench_int8(model, batch, repeats, samples)
     return result
 
 
@@ -273,6 +279,40 @@ def bench_compiled(model: GenDrive, batch: dict[str, Tensor], device: torch.devi
     return out
 
 
+def bench_int8(model: GenDrive, batch: dict[str, Tensor], repeats: int, samples: list[int]) -> dict:
+    """Dynamic int8 quantisation (weights int8 per tensor, activations quantised per call) of a copy of `model`'s
+    Linear layers, against the eager fp32 model in the same run (CPU only), and how far its scenes move under the same
+    generator: the largest distance between the generated positions of any agent at any step [m] (the weights are
+    random, so this says only that the quantised chain stays a chain, not what a trained model would lose).
+
+    The output layer of the encoder's relation MLP stays fp32: `FactoredRelations` multiplies with its weight
+    directly instead of calling it."""
+    from torch.ao.quantization import default_dynamic_qconfig, quantize_dynamic
+
+    factored = "relation.mlp.3"
+    spec = {
+        name: default_dynamic_qconfig
+        for name, module in model.named_modules()
+        if isinstance(module, nn.Linear) and not name.endswith(factored)
+    }
+    quantized = quantize_dynamic(copy.deepcopy(model), spec, dtype=torch.qint8)
+    gen = torch.Generator()
+    out: dict = {"quantized_linears": len(spec)}
+    for S in samples:
+        fns = {
+            name: lambda m=m, S=S: m.generate(batch, num_samples=S, generator=gen.manual_seed(0))
+            for name, m in (("fp32", model), ("int8", quantized))
+        }
+        entry = best_of(fns, torch.device("cpu"), repeats)
+        entry["ratio_wall"] = entry["int8"]["best_wall_ms"] / entry["fp32"]["best_wall_ms"]
+        entry["ratio_cpu"] = entry["int8"]["best_cpu_ms"] / entry["fp32"]["best_cpu_ms"]
+        reference, approximate = (fn().states[..., :2] for fn in fns.values())
+        entry["max_position_difference_m"] = float(torch.linalg.vector_norm(approximate - reference, dim=-1).max())
+        entry["max_distance_travelled_m"] = float(torch.linalg.vector_norm(reference[..., -1, :], dim=-1).max())
+        out[f"plan_S{S}"] = entry
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto")
@@ -280,6 +320,7 @@ def main() -> None:
     parser.add_argument("--samples", type=int, nargs="+", default=[1, 16])
     parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     parser.add_argument("--compile", action="store_true", help="also time torch.compile (minutes of compiling)")
+    parser.add_argument("--int8", action="store_true", help="also time dynamic int8 Linear layers (CPU)")
     parser.add_argument("--out", type=Path, default=RESULTS / "model_latency.json")
     args = parser.parse_args()
     if args.threads:
@@ -296,7 +337,10 @@ def main() -> None:
         "cuda": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
         "load_average_before": os.getloadavg(),
     }
-    results = {d: bench_device(torch.device(d), args.repeats, args.samples, args.compile) for d in devices}
+    results = {
+        d: bench_device(torch.device(d), args.repeats, args.samples, args.compile, args.int8 and d == "cpu")
+        for d in devices
+    }
     machine["load_average_after"] = os.getloadavg()
     report = {
         "command": "python benchmarks/model_latency.py " + " ".join(sys.argv[1:]),
