@@ -80,6 +80,7 @@ ABLATIONS = (
         "ddpo_pdm_alpha1_ema20k_vs_zero.json",
         "from the average at 20k: the PDM reward instead of the zero-reward control",
     ),
+    ("v3_multi_pdm_vs_single.json", "`sumo-small-v3`: 16 samples + PDM selection instead of one sample"),
 )
 
 
