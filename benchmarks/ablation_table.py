@@ -84,6 +84,11 @@ ABLATIONS = (
     ("ddpo_learned_alpha1_ema20k_vs_zero.json", "from the average at 20k: learned reward instead of zero reward"),
     ("ddpo_learned_vs_pdm_alpha1_ema20k.json", "from the average at 20k: learned reward instead of PDM reward"),
     ("ema20k_multi_pdm_vs_single.json", "the average at 20k: 16 samples + PDM selection instead of one sample"),
+    ("ema20k_multi_learned_vs_single.json", "the average at 20k: 16 samples + `reward-ema20k` instead of one sample"),
+    ("ema20k_multi_learned_vs_pdm.json", "the average at 20k, 16 samples: `reward-ema20k`'s choice instead of PDM's"),
+    ("ddpo_learned2_alpha1_ema20k.json", "DDPO, reward `reward-ema20k`, alpha 1, 300 steps from the 20k average"),
+    ("ddpo_learned2_alpha1_ema20k_vs_zero.json", "from the average at 20k: `reward-ema20k` instead of zero reward"),
+    ("ddpo_learned2_vs_pdm_alpha1_ema20k.json", "from the average at 20k: `reward-ema20k` instead of PDM reward"),
     ("v3_multi_pdm_vs_single.json", "`sumo-small-v3`: 16 samples + PDM selection instead of one sample"),
 )
 
