@@ -78,3 +78,26 @@ def test_the_shipped_checkpoint_loads_by_name_with_its_recipe():
     recipe = json.loads((folder / hub.RECIPE_FILE).read_text())
     assert recipe["weights_dtype"] == "float16" and any("gendrive train base" in c for c in recipe["commands"])
     assert (folder / hub.WEIGHTS_FILE).stat().st_size <= 20 * 2**20
+
+
+def test_the_shipped_evaluator_loads_by_name_for_the_shipped_generators():
+    """`-p evaluator=pretrained:sumo-small-evaluator-v1` works with the generators it was trained for."""
+    import json
+
+    from gendrive.models.evaluator import SceneEvaluator, check_generator, generator_config
+    from gendrive.planning.gendrive_planner import GenDrivePlanner
+
+    folder = resolve_checkpoint("pretrained:sumo-small-evaluator-v1")
+    evaluator = SceneEvaluator.from_pretrained(folder)
+    assert evaluator.config.encoder_layers == 3 and evaluator.config.decoder_layers == 3
+    for generator in ("sumo-small-v2-avg20k", "sumo-small-v3"):
+        check_generator(folder, generator_config(f"pretrained:{generator}"))
+        assert GenDrivePlanner.validate_options(
+            checkpoint=f"pretrained:{generator}", samples=16, select="learned", evaluator=f"pretrained:{folder.name}"
+        ) == resolve_checkpoint(f"pretrained:{generator}")
+    recipe = json.loads((folder / hub.RECIPE_FILE).read_text())
+    assert recipe["weights_dtype"] == "float32" and any("gendrive train reward" in c for c in recipe["commands"])
+    with pytest.raises(ValueError, match="scene evaluator"):
+        GenDrivePlanner.validate_options(
+            checkpoint="pretrained:sumo-small-v3", samples=16, select="pdm", evaluator=str(folder)
+        )

@@ -396,14 +396,17 @@ def export(
     ),
     fp32: bool = typer.Option(False, "--fp32", help="Keep float32 weights (default: float16, half the size)."),
 ) -> None:
-    """Publish a trained generator inside the package (gendrive/models/weights/NAME: safetensors, config, recipe,
-    training log), so that eval, prefs and train ddpo load it by name.
+    """Publish a trained generator or scene evaluator inside the package (gendrive/models/weights/NAME:
+    safetensors, config, recipe, training log), so that eval, prefs and train ddpo load it by name (an evaluator:
+    `-p evaluator=pretrained:NAME`, `--reward pretrained:NAME`).
 
     Examples:
 
         gendrive train export runs/small10k-perturb/checkpoints/step-00008000 --name sumo-small-v2 --recipe recipe.json
 
         gendrive eval --bench sumo-300 --planner gendrive --checkpoint pretrained:sumo-small-v2 --out runs/eval/pub
+
+        gendrive train export runs/reward-ema20k/checkpoints/step-00001200 --name sumo-small-evaluator-v1 --fp32
     """
     import json
 
