@@ -89,6 +89,14 @@ ABLATIONS = (
     ("ddpo_learned2_alpha1_ema20k.json", "DDPO, reward `reward-ema20k`, alpha 1, 300 steps from the 20k average"),
     ("ddpo_learned2_alpha1_ema20k_vs_zero.json", "from the average at 20k: `reward-ema20k` instead of zero reward"),
     ("ddpo_learned2_vs_pdm_alpha1_ema20k.json", "from the average at 20k: `reward-ema20k` instead of PDM reward"),
+    ("ft_learned2_multi_vs_single.json", "the `reward-ema20k` fine-tune: 16 samples + `reward-ema20k` vs one sample"),
+    ("ft_learned2_multi_vs_base_multi.json", "Multiple + Learned: the `reward-ema20k` fine-tune instead of its base"),
+    (
+        "ft_learned2_single_vs_base_multi_learned.json",
+        "the `reward-ema20k` fine-tune, single, against the base's Multiple + Learned",
+    ),
+    ("v3_multi_learned_vs_single.json", "`sumo-small-v3`: 16 samples + `reward-ema20k` instead of one sample"),
+    ("v3_multi_learned_vs_base_multi_learned.json", "Multiple + Learned (`reward-ema20k`): v3 instead of its base"),
     ("v3_multi_pdm_vs_single.json", "`sumo-small-v3`: 16 samples + PDM selection instead of one sample"),
 )
 
