@@ -97,6 +97,10 @@ ABLATIONS = (
     ),
     ("v3_multi_learned_vs_single.json", "`sumo-small-v3`: 16 samples + `reward-ema20k` instead of one sample"),
     ("v3_multi_learned_vs_base_multi_learned.json", "Multiple + Learned (`reward-ema20k`): v3 instead of its base"),
+    (
+        "real_avg20k_multi_learned_v1_vs_single.json",
+        "real-data suite: the 20k average + 16 samples + evaluator-v1 vs single",
+    ),
     ("v3_multi_pdm_vs_single.json", "`sumo-small-v3`: 16 samples + PDM selection instead of one sample"),
 )
 
