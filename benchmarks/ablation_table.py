@@ -101,6 +101,7 @@ ABLATIONS = (
         "real_avg20k_multi_learned_v1_vs_single.json",
         "real-data suite: the 20k average + 16 samples + evaluator-v1 vs single",
     ),
+    ("real_v3_multi_learned_v1_vs_single.json", "real-data suite: v3 + 16 samples + evaluator-v1 instead of v3 single"),
     ("v3_multi_pdm_vs_single.json", "`sumo-small-v3`: 16 samples + PDM selection instead of one sample"),
 )
 
