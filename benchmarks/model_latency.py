@@ -191,6 +191,14 @@ def best_of(fns: dict[str, Callable[[], object]], device: torch.device, repeats:
     }
 
 
+def ratios(new: dict, old: dict) -> dict[str, float]:
+    """Best wall and best CPU time of `new` over `old` (`best_of` entries)."""
+    return {
+        key: new[f"best_{part}_ms"] / old[f"best_{part}_ms"]
+        for key, part in (("ratio_wall", "wall"), ("ratio_cpu", "cpu"))
+    }
+
+
 def matmul_peak(device: torch.device, dtype: torch.dtype) -> float:
     """Measured dense matmul throughput [FLOP/s] of this device (4096^2 on GPU, 2048^2 on CPU)."""
     n = 4096 if device.type == "cuda" else 2048
@@ -246,8 +254,7 @@ def bench_device(device: torch.device, repeats: int, samples: list[int], compile
         for name, fn in fns.items():
             entry[name]["flops"] = flops_of(fn)
             entry[name]["fraction_of_matmul_peak"] = entry[name]["flops"] / (entry[name]["best_wall_ms"] / 1e3) / peak
-        entry["ratio_wall"] = entry["gendrive"]["best_wall_ms"] / entry["plain"]["best_wall_ms"]
-        entry["ratio_cpu"] = entry["gendrive"]["best_cpu_ms"] / entry["plain"]["best_cpu_ms"]
+        entry.update(ratios(entry["gendrive"], entry["plain"]))
         entry["ratio_median_wall"] = entry["gendrive"]["median_wall_ms"] / entry["plain"]["median_wall_ms"]
         result[f"plan_S{S}"] = entry
     if compile_:
@@ -273,8 +280,7 @@ def bench_compiled(model: GenDrive, batch: dict[str, Tensor], device: torch.devi
         }
         out[f"compile_s_S{S}"] = measure(fns["compiled"], device)[0]
         entry = best_of(fns, device, repeats)
-        entry["ratio_wall"] = entry["compiled"]["best_wall_ms"] / entry["eager"]["best_wall_ms"]
-        entry["ratio_cpu"] = entry["compiled"]["best_cpu_ms"] / entry["eager"]["best_cpu_ms"]
+        entry.update(ratios(entry["compiled"], entry["eager"]))
         out[f"plan_S{S}"] = entry
     return out
 
@@ -304,8 +310,7 @@ def bench_int8(model: GenDrive, batch: dict[str, Tensor], repeats: int, samples:
             for name, m in (("fp32", model), ("int8", quantized))
         }
         entry = best_of(fns, torch.device("cpu"), repeats)
-        entry["ratio_wall"] = entry["int8"]["best_wall_ms"] / entry["fp32"]["best_wall_ms"]
-        entry["ratio_cpu"] = entry["int8"]["best_cpu_ms"] / entry["fp32"]["best_cpu_ms"]
+        entry.update(ratios(entry["int8"], entry["fp32"]))
         reference, approximate = (fn().states[..., :2] for fn in fns.values())
         entry["max_position_difference_m"] = float(torch.linalg.vector_norm(approximate - reference, dim=-1).max())
         entry["max_distance_travelled_m"] = float(torch.linalg.vector_norm(reference[..., -1, :], dim=-1).max())
