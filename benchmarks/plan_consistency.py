@@ -23,7 +23,6 @@ from pathlib import Path
 
 import numpy as np
 
-from gendrive.control.trajectory import Trajectory
 from gendrive.planning import get_planner
 from gendrive.sim.bench import load_benchmark
 from gendrive.sim.history import SimulationHistory
@@ -42,15 +41,11 @@ def plan_changes(history: SimulationHistory) -> tuple[np.ndarray, np.ndarray]:
         times = old.times[(old.times >= new.times[0]) & (old.times <= new.times[-1])]
         if len(times) < 2:
             continue
-        gap = np.hypot(*(position(new, times) - position(old, times)))
+        (x_new, y_new, _, _), (x_old, y_old, _, _) = new.interpolate(times), old.interpolate(times)
+        gap = np.hypot(x_new - x_old, y_new - y_old)
         means.append(gap.mean())
         maxima.append(gap.max())
     return np.asarray(means), np.asarray(maxima)
-
-
-def position(plan: Trajectory, times: np.ndarray) -> np.ndarray:
-    """(2, T) rear-axle positions of `plan` at `times`, linearly interpolated."""
-    return np.stack([np.interp(times, plan.times, plan.x), np.interp(times, plan.times, plan.y)])
 
 
 def run_variant(scenarios: list, checkpoint: str, samples: int, rule: str) -> dict:
@@ -58,9 +53,12 @@ def run_variant(scenarios: list, checkpoint: str, samples: int, rule: str) -> di
     if rule:
         options["select"] = rule
     simulator = Simulator(SimulationConfig())
+    planner = get_planner(
+        "gendrive", **options
+    )  # one model per variant, re-initialised per scenario (as `gendrive eval`)
     means, maxima, rows = [], [], []
     for k, scenario in enumerate(scenarios):
-        history = simulator.run(scenario, get_planner("gendrive", **options))
+        history = simulator.run(scenario, planner)
         mean, largest = plan_changes(history)
         means.append(mean)
         maxima.append(largest)
@@ -103,7 +101,8 @@ def main() -> None:
     results = {name: run_variant(scenarios, args.checkpoint, s, r) for name, (s, r) in variants.items()}
     report = {
         "command": "python benchmarks/plan_consistency.py "
-        + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k not in ("variant", "out")),
+        + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k not in ("variant", "out"))
+        + "".join(f" --variant {name}={s}:{r}" for name, (s, r) in variants.items()),
         "benchmark": bench.provenance(),
         "scenarios": len(scenarios),
         "variants": {name: f"{s}:{r}" for name, (s, r) in variants.items()},
