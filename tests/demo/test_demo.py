@@ -1,9 +1,10 @@
 """`gendrive demo` end to end with tiny settings: every stage runs for real (SUMO, cache, training, closed loop,
 preference data, scene evaluator, DDPO, the CLS-R evaluations with reactive IDM agents), then again (every stage
-reused), then with another judge."""
+reused), then with another judge, then (in a copy) with filters that leave no pair to train an evaluator on."""
 
 import json
 import re
+import shutil
 import sqlite3
 from contextlib import closing
 
@@ -54,6 +55,18 @@ def demo_runs(tmp_path_factory):
         views = json.loads((out / "prefs" / "views" / "views.json").read_text())["views"]
         report = (out / "report.html").read_text()
         runs[name] = {"output": result.output, "timings": timings(out), "report": report, "views": views}
+    # a copy of the finished folder in which the filters drop every pair as too alike: no evaluator can be trained
+    dropped = out.with_name("dropped")
+    shutil.copytree(out, dropped)
+    result = CliRunner().invoke(
+        app, ["demo", "--out", str(dropped), *TINY, *TINY_EVALUATOR, "--val-every", "30", "--min-discrepancy", "1000"]
+    )
+    assert result.exit_code == 0, result.output
+    runs["dropped"] = {
+        "output": result.output,
+        "timings": timings(dropped),
+        "report": (dropped / "report.html").read_text(),
+    }
     return out, runs
 
 
@@ -248,3 +261,22 @@ def test_vlm_judge_options_pass_through_and_its_answers_are_cached_outside_the_j
     }
     assert not str(paths.vlm_cache).startswith(str(paths.pref_judged))  # kept when the judge stage is redone
     assert judge_options(DemoConfig(judge_options=("tie_margin=0.1",)), paths) == {"tie_margin": 0.1}
+
+
+@pytest.mark.slow
+def test_with_no_decided_pair_the_evaluator_and_what_needs_it_are_skipped_and_the_demo_finishes(demo_runs):
+    _, runs = demo_runs
+    stages = {t["stage"]: t for t in runs["dropped"]["timings"]["stages"]}
+    needs_evaluator = ["eval-gendrive_multi_learned", "ddpo", "eval-finetuned_single", "eval-finetuned_multi"]
+    assert stages["reward"]["skipped"] and "no scene evaluator" in stages["reward"]["detail"]
+    assert "no labelled pairs" in stages["reward"]["detail"]
+    assert all(stages[name]["skipped"] and "it reads " in stages[name]["detail"] for name in needs_evaluator)
+    assert not any(stages[name]["skipped"] for name in ("prefs-pairs", "prefs-judge", "eval-gendrive_multi"))
+    report = runs["dropped"]["report"]
+    for label in ("gendrive_multi_learned", "finetuned_single", "finetuned_multi"):
+        assert f"<tr><td>{label}</td>" not in report
+    for label in ("gendrive_single", "gendrive_multi", "pdm_closed"):
+        table_row(report, label)
+    assert "no scene evaluator" in report and ">skipped<" in report
+    printed = " ".join(runs["dropped"]["output"].split())  # rich wraps long lines
+    assert "skipped: no scene evaluator" in printed and "ddpo: skipped: it reads reward" in printed

@@ -3,7 +3,7 @@ import json
 import pytest
 from rich.console import Console
 
-from gendrive.demo.stages import Stage, StageRunner
+from gendrive.demo.stages import NothingToDoError, Stage, StageRunner
 
 
 def counting_stage(name, out, calls, settings=None, inputs=()):
@@ -81,3 +81,51 @@ def test_a_stage_reading_a_later_stage_is_an_error(tmp_path):
     runner = StageRunner(tmp_path, console=Console(quiet=True))
     with pytest.raises(ValueError, match="have not run before it"):
         runner.plan([Stage("x", "x", lambda p: "", inputs=("y",))])
+
+
+def test_a_skipped_stage_skips_the_stages_reading_it_and_the_rest_goes_on(tmp_path):
+    calls = []
+
+    def nothing_to_do(progress):
+        calls.append("evaluator")
+        raise NothingToDoError("no decided pair")
+
+    stages = [
+        counting_stage("a", tmp_path / "a.txt", calls),
+        Stage("evaluator", "train", nothing_to_do, {}, (tmp_path / "evaluator",), ("a",)),
+        counting_stage("uses", tmp_path / "uses.txt", calls, inputs=("evaluator",)),
+        counting_stage("uses-uses", tmp_path / "uses-uses.txt", calls, inputs=("uses", "a")),
+        counting_stage("other", tmp_path / "other.txt", calls, inputs=("a",)),
+    ]
+    (tmp_path / "uses.txt").write_text("from an earlier run with other inputs")
+    _, first = run_all(tmp_path, stages)
+    assert calls == ["a", "evaluator", "other"]
+    assert [t.skipped for t in first] == [False, True, True, True, False]
+    assert first[1].detail == "skipped: no decided pair"
+    assert first[2].detail == "skipped: it reads evaluator, no decided pair"
+    assert first[3].detail == "skipped: it reads uses, no decided pair"
+    assert not (tmp_path / "uses.txt").exists() and (tmp_path / "other.txt").exists()
+    # the skipped stage left no output, so a rerun asks it again; its readers stay skipped
+    _, second = run_all(tmp_path, stages)
+    assert calls == ["a", "evaluator", "other", "evaluator"]
+    assert [t.skipped for t in second] == [False, True, True, True, False]
+
+
+def test_a_reused_skipped_stage_still_skips_its_readers(tmp_path):
+    calls = []
+    out = tmp_path / "evaluator"
+
+    def skip_after_writing(progress):
+        calls.append("evaluator")
+        out.write_text("partial")
+        raise NothingToDoError("too few pairs")
+
+    stages = [
+        Stage("evaluator", "train", skip_after_writing, {}, (out,)),
+        counting_stage("uses", tmp_path / "uses.txt", calls, inputs=("evaluator",)),
+    ]
+    run_all(tmp_path, stages)
+    planned, second = run_all(tmp_path, stages)
+    assert calls == ["evaluator"] and planned[0][1] is True
+    assert second[0].reused and second[0].skipped and second[1].skipped
+    assert second[1].detail == "skipped: it reads evaluator, too few pairs"

@@ -11,7 +11,9 @@ each a library call:
 3. `prefs-pairs`: P pairs per scene and the paper's filters (`gendrive.prefs.pairs`);
 4. `prefs-judge`: the judge of the pairs the filters left (`gendrive.prefs.judging`; `rules` by default);
 5. `pair-views`: a few judged pairs drawn as the judges see them (`gendrive.prefs.pair_view`) for the report;
-6. `reward`: the scene evaluator trained on the judged pairs (`gendrive.train.reward`, `small` preset).
+6. `reward`: the scene evaluator trained on the judged pairs (`gendrive.train.reward`, `small` preset); skipped
+   (`gendrive.demo.stages.NothingToDoError`) when the store holds too few decided pairs to make one batch, and with it
+   the rows and the fine-tuning that need the evaluator, while the rest of the demo goes on.
 
 A store records the settings of each of its stages and refuses a rerun with others, while the demo redoes a stage
 whose settings changed: so every stage owns a store of its own, a copy of the one before it (`copy_store`: the
@@ -33,7 +35,7 @@ from typing import Any
 
 from gendrive.data.options import parse_key_values
 from gendrive.demo.config import DemoConfig, DemoPaths
-from gendrive.demo.stages import DemoError, ProgressFn, Stage
+from gendrive.demo.stages import DemoError, NothingToDoError, ProgressFn, Stage
 from gendrive.prefs.anchors import Anchors, compute_anchors
 from gendrive.prefs.generate import GenerateConfig, GuidanceConfig, run_generate
 from gendrive.prefs.info import store_summary
@@ -227,9 +229,16 @@ def _views(paths: DemoPaths, config: DemoConfig) -> Callable[[ProgressFn], str]:
 
 def _reward(paths: DemoPaths, config: DemoConfig) -> Callable[[ProgressFn], str]:
     def run(progress: ProgressFn) -> str:
+        from gendrive.train.reward import NotEnoughPairsError
         from gendrive.train.reward import train as train_reward
 
-        report = train_reward(reward_args(paths, config))
+        try:
+            report = train_reward(reward_args(paths, config))
+        except NotEnoughPairsError as why:
+            raise NothingToDoError(
+                f"no scene evaluator: {why} (the filters dropped or tied the other pairs; more preference scenes, "
+                "--pref-scenes, give more)"
+            ) from why
         accuracy = report["accuracy"]
         shown = [
             f"{name} {row['evaluator']:.3f} ({row['pairs']} pairs)"

@@ -5,6 +5,12 @@ stages it reads from), whether it finished, its outputs, and its wall-clock and 
 stage with the same key is reused (its recorded timing is kept, flagged `reused`); an unfinished one with the same
 key is run again and its library resumes the partial work (SUMO runs, cache units, training checkpoints); a stage
 whose key changed, or every stage under `force`, has its outputs deleted first.
+
+A stage that finds nothing to work on raises `NothingToDoError` with the reason (the demo's scene evaluator when no
+preference pair was decided): it is recorded as finished and skipped, every later stage reading it (directly or
+through another skipped stage) is skipped with that reason without running (what an earlier run left in its
+outputs is deleted: it was computed from other inputs), and the pipeline goes on; the reasons are in the stage
+list (`StageTiming.skipped`, `detail`).
 """
 
 from __future__ import annotations
@@ -32,6 +38,10 @@ class DemoError(RuntimeError):
     """A stage produced nothing the next stages could use."""
 
 
+class NothingToDoError(Exception):
+    """A stage found nothing to work on; the message says why (module docstring)."""
+
+
 @dataclass
 class StageTiming:
     """What a stage cost.
@@ -45,6 +55,7 @@ class StageTiming:
         detail: a one-line result (counts, scores).
         load_average: the machine's 1-minute load average when the stage started and ended (other jobs share
             the cores: wall-clock times are only comparable at similar loads).
+        skipped: it did not do its work (`NothingToDoError`, its own or that of a stage it reads); `detail` says why.
     """
 
     stage: str
@@ -54,6 +65,7 @@ class StageTiming:
     reused: bool = False
     detail: str = ""
     load_average: tuple[float, float] = (0.0, 0.0)
+    skipped: bool = False
 
 
 @dataclass(frozen=True)
@@ -99,6 +111,7 @@ class StageRunner:
         self.console = console or Console()
         self.markers = self.out / "stages"
         self.keys: dict[str, str] = {}
+        self.skipped: dict[str, str] = {}  # stage name -> why it was skipped, in this run
 
     def key(self, stage: Stage) -> str:
         """The hash of the stage's settings and of its inputs' keys."""
@@ -135,33 +148,57 @@ class StageRunner:
         """Run (or reuse) one stage whose key `plan` computed."""
         key = self.keys[stage.name]
         marker_path = self.markers / f"{stage.name}.json"
+        needs = [name for name in stage.inputs if name in self.skipped]
+        if needs:  # what an earlier run left here was computed from other inputs: it goes
+            reason = f"skipped: it reads {needs[0]}, {self.skipped[needs[0]]}"
+            self.skipped[stage.name] = self.skipped[needs[0]]
+            remove_outputs(stage)
+            marker_path.unlink(missing_ok=True)
+            self.console.print(f"[yellow][{index}/{count}] {stage.name}: {reason}[/yellow]")
+            return StageTiming(stage.name, stage.description, detail=reason, skipped=True)
         if self.will_reuse(stage, key):
             recorded = self._marker(stage)["timing"]
             timing = StageTiming(**{**recorded, "load_average": tuple(recorded["load_average"]), "reused": True})
+            if timing.skipped:
+                self.skipped[stage.name] = timing.detail.removeprefix("skipped: ")
             self.console.print(f"[dim][{index}/{count}] {stage.name}: reused ({timing.detail})[/dim]")
             return timing
         marker = self._marker(stage)
         if self.force or (marker is not None and marker.get("key") != key):
-            for path in stage.outputs:
-                if path.is_dir():
-                    shutil.rmtree(path)
-                elif path.exists():
-                    path.unlink()
+            remove_outputs(stage)
         self.markers.mkdir(parents=True, exist_ok=True)
         record = {"key": key, "finished": False, "outputs": [str(p) for p in stage.outputs]}
         marker_path.write_text(json.dumps(record, indent=1))
         self.console.print(f"[bold][{index}/{count}] {stage.name}[/bold]: {stage.description}")
         wall, cpu, load = time.perf_counter(), _cpu_seconds(), os.getloadavg()[0]
-        if stage.own_progress:
-            detail = stage.run(lambda done, total: None)
-        else:
-            with progress_bar(stage.name, self.console) as update:
-                detail = stage.run(update)
+        skipped = False
+        try:
+            if stage.own_progress:
+                detail = stage.run(lambda done, total: None)
+            else:
+                with progress_bar(stage.name, self.console) as update:
+                    detail = stage.run(update)
+        except NothingToDoError as why:
+            detail, skipped = f"skipped: {why}", True
+            self.skipped[stage.name] = str(why)
         timing = StageTiming(stage.name, stage.description, time.perf_counter() - wall, _cpu_seconds() - cpu)
         timing.detail, timing.load_average = detail, (round(load, 2), round(os.getloadavg()[0], 2))
+        timing.skipped = skipped
         marker_path.write_text(json.dumps({**record, "finished": True, "timing": asdict(timing)}, indent=1))
-        self.console.print(f"    done in {timing.seconds:.1f} s: {detail}")
+        if skipped:
+            self.console.print(f"[yellow]    {detail}[/yellow]")
+        else:
+            self.console.print(f"    done in {timing.seconds:.1f} s: {detail}")
         return timing
+
+
+def remove_outputs(stage: Stage) -> None:
+    """Delete the files and folders a stage writes."""
+    for path in stage.outputs:
+        if path.is_dir():
+            shutil.rmtree(path)
+        elif path.exists():
+            path.unlink()
 
 
 @contextmanager

@@ -61,7 +61,8 @@ class ReportInputs:
         planners: score-table rows, in display order.
         validation: the final validation metrics (`val.json`).
         figures: training curves, BEV cases, ... in display order, each under a section name.
-        timings: one dict per stage (`stage`, `description`, `seconds`, `cpu_seconds`, `reused`, `detail`).
+        timings: one dict per stage (`stage`, `description`, `seconds`, `cpu_seconds`, `reused`, `skipped`,
+            `detail`).
         config: the resolved configuration, shown as JSON.
         machine: platform facts (CPU count, load average, torch version, ...).
         notes: sentences under the score table (e.g. comparisons), in order.
@@ -142,6 +143,8 @@ def timings_table(timings: Sequence[dict[str, Any]]) -> str:
     rows = []
     for t in timings:
         state = "reused (finished earlier)" if t.get("reused") else "ran"
+        if t.get("skipped"):
+            state = "skipped (in an earlier run)" if t.get("reused") else "skipped"
         cells = [
             html.escape(str(t.get("stage", ""))),
             html.escape(str(t.get("description", ""))),

@@ -63,6 +63,10 @@ from gendrive.train.reward_args import RewardArgs
 from gendrive.train.scene_metrics import MetricSums
 
 
+class NotEnoughPairsError(ValueError):
+    """The pairs hold nothing to train on: no label of the judge, or fewer training pairs than one batch."""
+
+
 class Preference(IntEnum):
     """A verdict on a pair (A, B), with the preference store's codes."""
 
@@ -276,6 +280,7 @@ class PairDataset:
 
         Raises:
             StoreError (a ValueError): no store at `root`.
+            NotEnoughPairsError (a ValueError): it holds no labelled pair.
         """
         from gendrive.train.preference_store import PreferenceStore
 
@@ -286,7 +291,7 @@ class PairDataset:
             features = store.feature_config
         keys = sorted({str(k) for _, part in parts for k in part.scene_keys})
         if not keys:
-            raise ValueError(f"{root}: the preference store holds no labelled pairs yet")
+            raise NotEnoughPairsError(f"{root}: the preference store holds no labelled pairs yet")
         index = {k: i for i, k in enumerate(keys)}
         contexts: dict[str, np.ndarray] = {}
         scenes = np.zeros((0,), np.float32)
@@ -418,10 +423,14 @@ def train(args: RewardArgs) -> dict[str, Any]:
     train_rows = np.flatnonzero(~held & pairs.training_rows(args.judge, args.include_filtered))
     val_rows = np.flatnonzero(held)
     if args.judge not in pairs.judges:
-        raise ValueError(f"{args.pairs}: no pairs labelled by judge {args.judge!r} (judges: {', '.join(pairs.judges)})")
+        raise NotEnoughPairsError(
+            f"{args.pairs}: no pairs labelled by judge {args.judge!r} (judges: {', '.join(pairs.judges)})"
+        )
     sampler = BlockBatchSampler(len(train_rows), args.batch_size, 1, True, args.seed, True, rank, world)
     if len(sampler) == 0:
-        raise ValueError(f"{len(train_rows)} training pairs make no batch of {args.batch_size} per rank")
+        raise NotEnoughPairsError(
+            f"{args.pairs}: {len(train_rows)} training pairs make no batch of {args.batch_size} per rank"
+        )
     steps_per_epoch = len(sampler)
     total_steps = args.max_steps or max(1, math.ceil(args.epochs * steps_per_epoch))
 
