@@ -1,0 +1,114 @@
+"""Do the DDPO rewards rank a step's own samples alike? The learned evaluators against the `rules` and `pdm` rewards.
+
+Usage:
+    python benchmarks/reward_agreement.py --data runs/cache10k --generator runs/ema-ckpts/step-00020000 \
+        --rewards rules,pdm,runs/reward-ema20k --contexts 64 --samples 8 [--split train] [--seed 0]
+
+What `gendrive train ddpo` does at a step, without the update: `--contexts` contexts of the split (a seeded random
+choice), `--samples` unguided scenes of each from the generator (Alg. 1 line 3, `gendrive.train.ddpo.rollout`),
+each scene scored by every reward (`gendrive.sim.rewards.reward_from_name`, as `--reward` names them). For every
+two rewards: the mean over contexts of Spearman's rank correlation between their scores of a context's samples
+(contexts where either is constant left out), the share of sample pairs of a context both order the same way
+(pairs either scores equal left out), and the Pearson correlation of the advantages DDPO would use (each reward
+normalised over all samples, Alg. 1 line 5). A learned reward that gives DDPO the judge's gradient ranks the
+samples as the judge does.
+
+Writes benchmarks/results/reward_agreement.json with the machine facts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from scipy.stats import spearmanr
+
+from gendrive.features.dataset import CachedSamples
+from gendrive.models.generator import GenDrive
+from gendrive.planning.gendrive_planner import resolve_checkpoint
+from gendrive.prefs import rules_reward
+from gendrive.sim.rewards import RewardContext, reward_from_name
+from gendrive.train.ddpo import SAMPLE_INDEX, normalize_rewards, rollout
+from machine_facts import machine
+
+OUT = Path(__file__).parent / "results" / "reward_agreement.json"
+
+
+def agreement(x: np.ndarray, y: np.ndarray) -> dict:
+    """How alike two (C, S) reward arrays rank each context's samples (module docstring)."""
+    rhos, same, pairs = [], 0, 0
+    for a, b in zip(x, y, strict=True):
+        if np.ptp(a) > 0 and np.ptp(b) > 0:
+            rhos.append(spearmanr(a, b).statistic)
+        i, j = np.triu_indices(len(a), 1)
+        da, db = a[i] - a[j], b[i] - b[j]
+        kept = (da != 0) & (db != 0)
+        same += int((np.sign(da[kept]) == np.sign(db[kept])).sum())
+        pairs += int(kept.sum())
+    ax = normalize_rewards(torch.from_numpy(x)).numpy().ravel()
+    ay = normalize_rewards(torch.from_numpy(y)).numpy().ravel()
+    return {
+        "spearman_mean": float(np.mean(rhos)) if rhos else None,
+        "contexts": len(rhos),
+        "pair_order_agreement": same / pairs if pairs else None,
+        "sample_pairs": pairs,
+        "advantage_pearson": float(np.corrcoef(ax, ay)[0, 1]) if ax.std() > 0 and ay.std() > 0 else None,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--data", required=True, help="a sample cache (the fine-tuning data)")
+    parser.add_argument("--split", default="train")
+    parser.add_argument("--generator", required=True, help="a run, checkpoint or pretrained:NAME")
+    parser.add_argument("--rewards", required=True, help="comma-separated --reward names of gendrive train ddpo")
+    parser.add_argument("--contexts", type=int, default=64)
+    parser.add_argument("--samples", type=int, default=8)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=OUT)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    facts_before, started = machine(), time.perf_counter()
+
+    samples = CachedSamples(args.data, args.split)
+    base = resolve_checkpoint(args.generator)
+    model = GenDrive.from_pretrained(base).eval()
+    rules_reward.register()
+    context = RewardContext(samples, None, torch.device("cpu"), str(base))
+    names = args.rewards.split(",")
+    rewards = {name: reward_from_name(name, context) for name in names}
+    indices = np.random.default_rng(args.seed).permutation(len(samples))[: args.contexts].tolist()
+    generator = torch.Generator().manual_seed(args.seed)
+    scores: dict[str, list[np.ndarray]] = {name: [] for name in names}
+    for start in range(0, len(indices), 8):  # 8 contexts per generation, as a small DDPO step
+        chunk = indices[start : start + 8]
+        batch = samples[chunk]
+        batch[SAMPLE_INDEX] = torch.tensor(chunk)
+        scenes = rollout(model, batch, args.samples, generator).scenes
+        for name, reward in rewards.items():
+            scores[name].append(reward(batch, scenes).double().numpy())
+        print(f"{start + len(chunk)}/{len(indices)} contexts", flush=True)
+    table = {name: np.concatenate(parts) for name, parts in scores.items()}
+
+    report = {
+        "command": "python benchmarks/reward_agreement.py "
+        + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k != "out"),
+        "rewards": {name: {"mean": float(v.mean()), "std": float(v.std())} for name, v in table.items()},
+        "agreement": {f"{a} ~ {b}": agreement(table[a], table[b]) for a, b in itertools.combinations(names, 2)},
+        "seconds": time.perf_counter() - started,
+        "machine_before": facts_before,
+        "machine_after": machine(),
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(report, indent=1) + "\n")
+    print(json.dumps(report["agreement"], indent=1))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
