@@ -6,7 +6,8 @@ Usage:
         [--out benchmarks/results/evaluator_errors.json]
 
 The held-out pairs are those `gendrive train reward` held out (`PairDataset.held_out` with the run's fraction and
-seed: pass the run's). Over the decided ones it reports the evaluator's pair accuracy:
+seed: pass the run's; `--not-in STORE` leaves out the contexts another store holds). Over the decided ones it
+reports the evaluator's pair accuracy:
 
 * of the filter-decided pairs, by what failed on the losing side: a collision only, leaving the road only, both;
 * of the judge's pairs (`rules` or `pdm`: the judges whose labels record both sides' scores and sub-scores), by the
@@ -61,6 +62,12 @@ def main() -> None:
     parser.add_argument("--judge", default="rules")
     parser.add_argument("--val-fraction", type=float, default=0.1)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--not-in",
+        type=Path,
+        help="leave out the held-out contexts this store also holds (one another evaluator trained on), so that two "
+        "evaluators are compared on pairs neither saw",
+    )
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -69,6 +76,10 @@ def main() -> None:
     pairs = PairDataset.from_store(args.pairs, judges=[args.judge])
     rows = np.flatnonzero(pairs.held_out(args.val_fraction, args.seed))
     rows = rows[pairs.preferred[rows] != Preference.TIE]
+    if args.not_in is not None:
+        with closing(sqlite3.connect(args.not_in / DATABASE)) as db:
+            seen = {key for (key,) in db.execute("SELECT key FROM scenes")}
+        rows = rows[~np.isin(pairs.context_keys[pairs.context[rows]], list(seen))]
     model = SceneEvaluator.from_pretrained(args.evaluator).eval()
     diff = score_differences(model, pairs, rows)
     correct = np.where(pairs.preferred[rows] == Preference.A, diff > 0, diff < 0)
@@ -118,6 +129,7 @@ def main() -> None:
         + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items()),
         "evaluator_parameters": model.num_parameters(),
         "held_out_decided_pairs": len(rows),
+        "held_out_contexts": len(set(pairs.context[rows].tolist())),
         FILTER_JUDGE: {**accuracy(correct[~judged]), "by_failure": {k: accuracy(v) for k, v in by_failure.items()}},
         args.judge: {**accuracy(judged_ok), "by_margin": by_margin, "by_deciding_metric": by_metric},
         "seconds": time.perf_counter() - started,

@@ -9,7 +9,8 @@ choice), `--samples` unguided scenes of each from the generator (Alg. 1 line 3, 
 each scene scored by every reward (`gendrive.sim.rewards.reward_from_name`, as `--reward` names them). For every
 two rewards: the mean over contexts of Spearman's rank correlation between their scores of a context's samples
 (contexts where either is constant left out), the share of sample pairs of a context both order the same way
-(pairs either scores equal left out), and the Pearson correlation of the advantages DDPO would use (each reward
+(pairs either scores equal left out; and over the pairs a judge reward, `rules` or `pdm`, would decide: its score
+difference above `--tie-margin`), and the Pearson correlation of the advantages DDPO would use (each reward
 normalised over all samples, Alg. 1 line 5). A learned reward that gives DDPO the judge's gradient ranks the
 samples as the judge does.
 
@@ -37,19 +38,23 @@ from gendrive.train.ddpo import SAMPLE_INDEX, normalize_rewards, rollout
 from machine_facts import machine
 
 OUT = Path(__file__).parent / "results" / "reward_agreement.json"
+JUDGE_REWARDS = ("rules", "pdm")  # scores in [0, 1] whose judges call differences up to the tie margin ties
 
 
-def agreement(x: np.ndarray, y: np.ndarray) -> dict:
-    """How alike two (C, S) reward arrays rank each context's samples (module docstring)."""
-    rhos, same, pairs = [], 0, 0
+def agreement(x: np.ndarray, y: np.ndarray, margin_x: float, margin_y: float) -> dict:
+    """How alike two (C, S) reward arrays rank each context's samples (module docstring); the pair order is also
+    counted over the pairs whose score differences exceed the margins (a judge's tie margin, 0 for learned ones)."""
+    rhos, same, pairs, same_decided, decided = [], 0, 0, 0, 0
     for a, b in zip(x, y, strict=True):
         if np.ptp(a) > 0 and np.ptp(b) > 0:
             rhos.append(spearmanr(a, b).statistic)
         i, j = np.triu_indices(len(a), 1)
         da, db = a[i] - a[j], b[i] - b[j]
+        agree = np.sign(da) == np.sign(db)
         kept = (da != 0) & (db != 0)
-        same += int((np.sign(da[kept]) == np.sign(db[kept])).sum())
-        pairs += int(kept.sum())
+        same, pairs = same + int(agree[kept].sum()), pairs + int(kept.sum())
+        kept &= (np.abs(da) > margin_x) & (np.abs(db) > margin_y)
+        same_decided, decided = same_decided + int(agree[kept].sum()), decided + int(kept.sum())
     ax = normalize_rewards(torch.from_numpy(x)).numpy().ravel()
     ay = normalize_rewards(torch.from_numpy(y)).numpy().ravel()
     return {
@@ -57,6 +62,8 @@ def agreement(x: np.ndarray, y: np.ndarray) -> dict:
         "contexts": len(rhos),
         "pair_order_agreement": same / pairs if pairs else None,
         "sample_pairs": pairs,
+        "decided_pair_order_agreement": same_decided / decided if decided else None,
+        "decided_sample_pairs": decided,
         "advantage_pearson": float(np.corrcoef(ax, ay)[0, 1]) if ax.std() > 0 and ay.std() > 0 else None,
     }
 
@@ -70,6 +77,7 @@ def main() -> None:
     parser.add_argument("--contexts", type=int, default=64)
     parser.add_argument("--samples", type=int, default=8)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--tie-margin", type=float, default=0.05, help="the judge rewards' (rules, pdm) tie margin")
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -94,12 +102,16 @@ def main() -> None:
             scores[name].append(reward(batch, scenes).double().numpy())
         print(f"{start + len(chunk)}/{len(indices)} contexts", flush=True)
     table = {name: np.concatenate(parts) for name, parts in scores.items()}
+    margin = {name: args.tie_margin if name in JUDGE_REWARDS else 0.0 for name in names}
 
     report = {
         "command": "python benchmarks/reward_agreement.py "
         + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k != "out"),
         "rewards": {name: {"mean": float(v.mean()), "std": float(v.std())} for name, v in table.items()},
-        "agreement": {f"{a} ~ {b}": agreement(table[a], table[b]) for a, b in itertools.combinations(names, 2)},
+        "agreement": {
+            f"{a} ~ {b}": agreement(table[a], table[b], margin[a], margin[b])
+            for a, b in itertools.combinations(names, 2)
+        },
         "seconds": time.perf_counter() - started,
         "machine_before": facts_before,
         "machine_after": machine(),
