@@ -103,6 +103,8 @@ ABLATIONS = (
     ),
     ("real_v3_multi_learned_v1_vs_single.json", "real-data suite: v3 + 16 samples + evaluator-v1 instead of v3 single"),
     ("v3_multi_pdm_vs_single.json", "`sumo-small-v3`: 16 samples + PDM selection instead of one sample"),
+    ("ema20k_multi_learned_5k_vs_single.json", "the average at 20k: 16 samples + `reward-ema20k-5k` vs single"),
+    ("ema20k_multi_learned_5k_vs_v1.json", "Multiple + Learned: `reward-ema20k-5k` instead of `reward-ema20k`"),
 )
 
 
