@@ -105,6 +105,9 @@ ABLATIONS = (
     ("v3_multi_pdm_vs_single.json", "`sumo-small-v3`: 16 samples + PDM selection instead of one sample"),
     ("ema20k_multi_learned_5k_vs_single.json", "the average at 20k: 16 samples + `reward-ema20k-5k` vs single"),
     ("ema20k_multi_learned_5k_vs_v1.json", "Multiple + Learned: `reward-ema20k-5k` instead of `reward-ema20k`"),
+    ("ddpo_rules_alpha1_ema20k.json", "DDPO, reward `rules` (the judge), alpha 1, 300 steps from the 20k average"),
+    ("ddpo_rules_alpha1_ema20k_vs_zero.json", "from the average at 20k: the `rules` reward instead of zero reward"),
+    ("ddpo_rules_vs_pdm_alpha1_ema20k.json", "from the average at 20k: the `rules` reward instead of the PDM reward"),
 )
 
 
