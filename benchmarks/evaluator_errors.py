@@ -7,7 +7,8 @@ Usage:
 
 The held-out pairs are those `gendrive train reward` held out (`PairDataset.held_out` with the run's fraction and
 seed: pass the run's; `--not-in STORE` leaves out the contexts another store holds). Over the decided ones it
-reports the evaluator's pair accuracy:
+reports the evaluator's pair accuracy (`gendrive.train.reward.pair_agreement`, equal scores counting 1/2, as in
+val.json):
 
 * of the filter-decided pairs, by what failed on the losing side: a collision only, leaving the road only, both;
 * of the judge's pairs (`rules` or `pdm`: the judges whose labels record both sides' scores and sub-scores), by the
@@ -31,8 +32,8 @@ import numpy as np
 import torch
 
 from gendrive.models.evaluator import SceneEvaluator
-from gendrive.train.preference_store import DATABASE
-from gendrive.train.reward import FILTER_JUDGE, PairDataset, Preference
+from gendrive.train.preference_store import DATABASE, PreferenceStore
+from gendrive.train.reward import FILTER_JUDGE, PairDataset, Preference, pair_agreement
 from machine_facts import machine
 
 OUT = Path(__file__).parent / "results" / "evaluator_errors.json"
@@ -50,7 +51,8 @@ def score_differences(model: SceneEvaluator, pairs: PairDataset, rows: np.ndarra
     return np.concatenate(parts) if parts else np.zeros(0)
 
 
-def accuracy(correct: list[bool] | np.ndarray) -> dict:
+def accuracy(correct: list[float] | np.ndarray) -> dict:
+    """The mean of per-pair agreements (1 right, 0 wrong, 1/2 equal scores) and the pair count."""
     correct = np.asarray(correct, dtype=float)
     return {"pairs": len(correct), "accuracy": float(correct.mean()) if len(correct) else None}
 
@@ -77,12 +79,12 @@ def main() -> None:
     rows = np.flatnonzero(pairs.held_out(args.val_fraction, args.seed))
     rows = rows[pairs.preferred[rows] != Preference.TIE]
     if args.not_in is not None:
-        with closing(sqlite3.connect(args.not_in / DATABASE)) as db:
-            seen = {key for (key,) in db.execute("SELECT key FROM scenes")}
+        with PreferenceStore.open(args.not_in) as other:
+            seen = other.scene_keys()
         rows = rows[~np.isin(pairs.context_keys[pairs.context[rows]], list(seen))]
     model = SceneEvaluator.from_pretrained(args.evaluator).eval()
     diff = score_differences(model, pairs, rows)
-    correct = np.where(pairs.preferred[rows] == Preference.A, diff > 0, diff < 0)
+    correct = pair_agreement(torch.from_numpy(diff), torch.from_numpy(pairs.preferred[rows])).numpy()
     keys = [(str(pairs.context_keys[pairs.context[r]]), int(pairs.sample_a[r]), int(pairs.sample_b[r])) for r in rows]
 
     with closing(sqlite3.connect(args.pairs / DATABASE)) as db:
@@ -103,11 +105,11 @@ def main() -> None:
         }
 
     judged = pairs.judge[rows] == args.judge
-    by_failure: dict[str, list[bool]] = {}
+    by_failure: dict[str, list[float]] = {}
     for key, ok in zip(np.array(keys, dtype=object)[~judged], correct[~judged], strict=True):
         collision, off_road = failed[tuple(key)]
         kind = "collision and off-road" if collision and off_road else ("collision" if collision else "off-road")
-        by_failure.setdefault(kind, []).append(bool(ok))
+        by_failure.setdefault(kind, []).append(float(ok))
     margins, deciding, judged_ok = [], [], correct[judged]
     for key in np.array(keys, dtype=object)[judged]:
         info = details[tuple(key)]
