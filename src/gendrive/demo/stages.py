@@ -30,6 +30,8 @@ from typing import Any
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
+#: the start of a skipped stage's `detail`; the rest is why
+SKIPPED = "skipped: "
 #: A progress callback: progress(done, total or None).
 ProgressFn = Callable[[int, "int | None"], None]
 
@@ -149,8 +151,8 @@ class StageRunner:
         key = self.keys[stage.name]
         marker_path = self.markers / f"{stage.name}.json"
         needs = [name for name in stage.inputs if name in self.skipped]
-        if needs:  # what an earlier run left here was computed from other inputs: it goes
-            reason = f"skipped: it reads {needs[0]}, {self.skipped[needs[0]]}"
+        if needs:  # its outputs from an earlier run came from other inputs: they go
+            reason = f"{SKIPPED}it reads {needs[0]}, {self.skipped[needs[0]]}"
             self.skipped[stage.name] = self.skipped[needs[0]]
             remove_outputs(stage)
             marker_path.unlink(missing_ok=True)
@@ -160,7 +162,7 @@ class StageRunner:
             recorded = self._marker(stage)["timing"]
             timing = StageTiming(**{**recorded, "load_average": tuple(recorded["load_average"]), "reused": True})
             if timing.skipped:
-                self.skipped[stage.name] = timing.detail.removeprefix("skipped: ")
+                self.skipped[stage.name] = timing.detail.removeprefix(SKIPPED)
             self.console.print(f"[dim][{index}/{count}] {stage.name}: reused ({timing.detail})[/dim]")
             return timing
         marker = self._marker(stage)
@@ -179,11 +181,12 @@ class StageRunner:
                 with progress_bar(stage.name, self.console) as update:
                     detail = stage.run(update)
         except NothingToDoError as why:
-            detail, skipped = f"skipped: {why}", True
+            detail, skipped = f"{SKIPPED}{why}", True
             self.skipped[stage.name] = str(why)
-        timing = StageTiming(stage.name, stage.description, time.perf_counter() - wall, _cpu_seconds() - cpu)
+        timing = StageTiming(
+            stage.name, stage.description, time.perf_counter() - wall, _cpu_seconds() - cpu, skipped=skipped
+        )
         timing.detail, timing.load_average = detail, (round(load, 2), round(os.getloadavg()[0], 2))
-        timing.skipped = skipped
         marker_path.write_text(json.dumps({**record, "finished": True, "timing": asdict(timing)}, indent=1))
         if skipped:
             self.console.print(f"[yellow]    {detail}[/yellow]")
