@@ -6,15 +6,20 @@ time and the process CPU time of `SceneEvaluator.forward` under `torch.inference
 best of `--repeats` and median, the FLOPs of one forward (`FlopCounterMode`: matmuls and attention), and, for
 reference on the same machine at the same time, the generator's 16-sample plan (`GenDrive.generate`) of that
 preset. Machine facts and the load average before and after go with the figures: on a shared machine the best
-run is the better estimate of the uncontended latency. Writes `benchmarks/results/evaluator_latency.json`.
+run is the better estimate of the uncontended latency. With `--future-relations` each preset is also measured
+with `EvaluatorConfig.future_relations` on (keys `PRESET+future_relations`), in the same run. Writes
+`benchmarks/results/evaluator_latency.json`.
 
     python benchmarks/evaluator_latency.py                  # CPU, and CUDA when available
     python benchmarks/evaluator_latency.py --device cpu --repeats 9 --samples 16
+    python benchmarks/evaluator_latency.py --device cpu --presets small --future-relations --threads 1 \
+        --out benchmarks/results/evaluator_latency_future_relations.json
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -66,9 +71,12 @@ def flops_of(fn) -> int:
     return counter.get_total_flops()
 
 
-def bench_preset(name: str, device: torch.device, repeats: int, samples: list[int]) -> dict:
+def bench_preset(
+    name: str, device: torch.device, repeats: int, samples: list[int], future_relations: bool = False
+) -> dict:
     torch.manual_seed(0)
-    evaluator = SceneEvaluator(EvaluatorConfig.preset(name)).to(device).eval()
+    config = dataclasses.replace(EvaluatorConfig.preset(name), future_relations=future_relations)
+    evaluator = SceneEvaluator(config).to(device).eval()
     f = evaluator.config.features
     batch = random_batch(f, 1, seed=0, num_agents=f.num_agents, num_polylines=f.num_map_polylines)
     batch = {k: v.to(device) for k, v in batch.items()}
@@ -98,6 +106,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--samples", type=int, nargs="+", default=[1, 16])
     parser.add_argument("--presets", nargs="+", default=["paper", "small"], choices=["paper", "small"])
+    parser.add_argument("--future-relations", action="store_true", help="also measure each preset with them")
     parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     parser.add_argument("--out", type=Path, default=RESULTS / "evaluator_latency.json")
     args = parser.parse_args()
@@ -114,8 +123,13 @@ def main() -> None:
         "cuda": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
         "load_average_before": os.getloadavg(),
     }
+    variants = [(p, False) for p in args.presets] + [(p, True) for p in args.presets if args.future_relations]
     results = {
-        d: {p: bench_preset(p, torch.device(d), args.repeats, args.samples) for p in args.presets} for d in devices
+        d: {
+            p + ("+future_relations" if fr else ""): bench_preset(p, torch.device(d), args.repeats, args.samples, fr)
+            for p, fr in variants
+        }
+        for d in devices
     }
     machine["load_average_after"] = os.getloadavg()
     report = {"machine": machine, "repeats": args.repeats, "results": results}

@@ -12,17 +12,26 @@ from gendrive.data import ReadError
 from gendrive.features import SMALL
 from gendrive.features.spec import FutureFeature
 from gendrive.models.config import EvaluatorConfig, ModelConfig, apply_overrides, config_differences
-from gendrive.models.evaluator import GENERATOR_KEY, SceneEvaluator, check_generator, future_tracks, read_config
+from gendrive.models.evaluator import (
+    GENERATOR_KEY,
+    SceneEvaluator,
+    check_generator,
+    future_tracks,
+    read_config,
+    time_aligned_poses,
+)
 from gendrive.models.generator import GenDrive
 from gendrive.testing import move_sample, random_batch
 
 TINY = apply_overrides(EvaluatorConfig.small(), ["d_model=32", "num_heads=2", "knn=12"])
+#: the paper's decoder and the one that also sees each element at every future step in the ego's frame then
+BOTH = [TINY, dataclasses.replace(TINY, future_relations=True)]
 
 
-@pytest.fixture(scope="module")
-def evaluator():
+@pytest.fixture(scope="module", params=BOTH, ids=["paper", "future_relations"])
+def evaluator(request):
     torch.manual_seed(0)
-    return SceneEvaluator(TINY).eval()
+    return SceneEvaluator(request.param).eval()
 
 
 def scenes_of(batch: dict, num_samples: int, seed: int = 0) -> torch.Tensor:
@@ -97,9 +106,10 @@ def test_padded_agents_futures_do_not_change_the_scores(evaluator):
         assert not torch.allclose(evaluator(batch, scenes).score, evaluator(batch, moved_ego).score)
 
 
-def test_every_parameter_gets_a_gradient_from_both_heads():
+@pytest.mark.parametrize("config", BOTH, ids=["paper", "future_relations"])
+def test_every_parameter_gets_a_gradient_from_both_heads(config):
     torch.manual_seed(1)
-    model = SceneEvaluator(TINY)
+    model = SceneEvaluator(config)
     batch = random_batch(SMALL, batch_size=2, seed=1)
     out = model(batch, scenes_of(batch, 2))
     (out.score.sum() + out.ego_plan.square().mean()).backward()
@@ -114,6 +124,35 @@ def test_future_tracks_carry_velocity_along_the_heading_and_the_agents_size():
     tracks = future_tracks(scenes, torch.tensor([[[4.5, 2.0], [0.6, 0.6]]]))
     torch.testing.assert_close(tracks[0, 0, :, :, 3:5], torch.tensor([0.0, 4.0]).expand(2, 3, 2), atol=1e-6, rtol=0)
     assert tracks[0, 0, 1, 0, 5:].tolist() == pytest.approx([0.6, 0.6])
+
+
+def test_time_aligned_poses_put_each_agent_and_the_nearest_lane_point_in_the_egos_frame_at_each_step():
+    scenes = torch.zeros(1, 1, 2, 2, 4)
+    scenes[0, 0, 0, :, FutureFeature.X] = torch.tensor([5.0, 10.0])  # the ego drives along x
+    scenes[0, 0, 0, 1, FutureFeature.HEADING] = torch.pi / 2  # and faces +y at the second step
+    scenes[0, 0, 1, :, FutureFeature.X] = torch.tensor([8.0, 10.0])  # the other agent: 3 m ahead, then on the ego
+    scenes[0, 0, 1, :, FutureFeature.Y] = torch.tensor([0.0, 2.0])
+    points = torch.zeros(1, 2, 3, 3)
+    points[0, 0, :, 0] = torch.tensor([0.0, 5.0, 10.0])  # a lane along x, 1 m to the ego's left
+    points[0, 0, :, 1] = 1.0
+    points[0, 1] = 50.0  # a polyline whose points are all padding
+    valid = torch.tensor([[[True, True, True], [False, False, False]]])
+    poses = time_aligned_poses(scenes, points, valid)
+    assert poses.shape == (1, 1, 2 + 2, 2, 3)
+    torch.testing.assert_close(poses[0, 0, 0], torch.zeros(2, 3))  # the ego to itself
+    expected_agent = torch.tensor([[3.0, 0.0, 0.0], [2.0, 0.0, -torch.pi / 2]])  # 2 m ahead once it faces +y
+    torch.testing.assert_close(poses[0, 0, 1], expected_agent, atol=1e-5, rtol=0)
+    expected_lane = torch.tensor([[0.0, 1.0, 0.0], [1.0, 0.0, -torch.pi / 2]])  # nearest points (5, 1), (10, 1)
+    torch.testing.assert_close(poses[0, 0, 2], expected_lane, atol=1e-5, rtol=0)
+
+
+def test_the_paper_config_has_no_time_aligned_relations_and_old_configs_read_without_them():
+    assert not EvaluatorConfig.paper().future_relations and not EvaluatorConfig.small().future_relations
+    data = TINY.to_dict()
+    del data["future_relations"]  # a checkpoint written before the field existed
+    assert EvaluatorConfig.from_dict(data) == TINY
+    assert "future_relation.mlp.0.weight" not in SceneEvaluator(TINY).state_dict()
+    assert "future_relation.mlp.0.weight" in SceneEvaluator(BOTH[1]).state_dict()
 
 
 def test_a_scene_of_the_wrong_size_is_refused(evaluator):
@@ -131,8 +170,8 @@ def test_a_checkpoint_round_trips_and_is_checked_against_the_generator(evaluator
         torch.testing.assert_close(
             loaded(batch, scenes_of(batch, 2)).score, evaluator(batch, scenes_of(batch, 2)).score
         )
-    assert read_config(tmp_path / "ev")[0] == TINY
-    assert check_generator(tmp_path / "ev", generator) == TINY
+    assert read_config(tmp_path / "ev")[0] == evaluator.config
+    assert check_generator(tmp_path / "ev", generator) == evaluator.config
     other = dataclasses.replace(generator, d_model=64)
     with pytest.raises(ValueError, match=r"d_model: 64 != 32"):
         check_generator(tmp_path / "ev", other)

@@ -181,7 +181,8 @@ def test_held_out_pairs_are_whole_contexts_chosen_by_the_seed():
     assert not pairs.held_out(0.0, seed=3).any()
 
 
-def test_training_beats_chance_and_the_pdm_ranking_on_held_out_contexts(pairs_file, generator, tmp_path):
+@pytest.mark.parametrize("extra", [(), ("future_relations=true",)], ids=["paper", "future_relations"])
+def test_training_beats_chance_and_the_pdm_ranking_on_held_out_contexts(pairs_file, generator, tmp_path, extra):
     out = tmp_path / "reward"
     result = CliRunner().invoke(
         app,
@@ -189,7 +190,7 @@ def test_training_beats_chance_and_the_pdm_ranking_on_held_out_contexts(pairs_fi
             "train", "reward", "--pairs", str(pairs_file), "--judge", "lane", "--generator", str(generator),
             "--out", str(out), "--max-steps", "60", "--batch-size", "16", "--lr", "2e-3", "--recon-weight", "0.01",
             "--val-fraction", "0.25", "--no-progress", "--device", "cpu",
-            *[arg for item in TINY for arg in ("--set", item)],
+            *[arg for item in (*TINY, *extra) for arg in ("--set", item)],
         ],
     )  # fmt: skip
     assert result.exit_code == 0, result.output
@@ -201,7 +202,8 @@ def test_training_beats_chance_and_the_pdm_ranking_on_held_out_contexts(pairs_fi
     checkpoint = list_checkpoints(out)[-1]
     assert checkpoint.name == "step-00000060" and (out / "tb").is_dir()
     check_generator(checkpoint, GenDrive.from_pretrained(generator).config)  # it records its generator
-    assert SceneEvaluator.from_pretrained(checkpoint).config.features == FEATURES
+    loaded = SceneEvaluator.from_pretrained(checkpoint).config
+    assert loaded.features == FEATURES and loaded.future_relations == bool(extra)
     logged = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
     assert any("val/accuracy/lane" in row for row in logged) and any("losses/bradley_terry" in row for row in logged)
 

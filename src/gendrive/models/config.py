@@ -184,10 +184,14 @@ class EvaluatorConfig(LayerSizes):
     Attributes:
         encoder_layers: query-centric encoder layers over the N_a + M tokens of each scene (3).
         decoder_layers: cross-attention layers, the ego's token attending to its scene's N_a + M tokens (3).
+        future_relations: a deviation, off in the paper's config: the decoder's relation of each element to the ego
+            also embeds that element's pose in the ego's frame at every future step (max over the steps), see
+            `gendrive.models.evaluator.time_aligned_poses`; the paper's decoder sees the poses at t only.
     """
 
     encoder_layers: int = 3
     decoder_layers: int = 3
+    future_relations: bool = False
 
     def __post_init__(self) -> None:
         if self.encoder_layers < 1 or self.decoder_layers < 1:

@@ -16,6 +16,10 @@ Inputs: the context sample the scenes were generated from (keys of `gendrive.fea
 3. Decoder: `decoder_layers` (3) cross-attention layers in which the ego's token of that encoding, 𝒜^e ∈ R^{S × 1 ×
    D}, attends to the N_a + M tokens of its own scene (all of them, each with its pose at t in the ego's frame).
    -> 𝒜 ∈ R^{S × D}.
+   With `EvaluatorConfig.future_relations` (a deviation, off in the paper's config) each element's relation to
+   the ego also gets the ego's view of it at every future step, `time_aligned_poses`: the poses at t alone leave
+   the ego to infer from two future tokens where each agent is at τ relative to it, which the measured evaluator
+   errors (collision, TTC, drivable area) suggest it does not learn from 5k scenes.
 4. Two MLP heads on 𝒜: the score R(𝒮) and the reconstruction of the ego plan (T_f × D_f, the auxiliary task).
 
 The (B contexts × S scenes) go through every layer as one batch of B·S scenes: no loop over scenes.
@@ -37,7 +41,7 @@ from torch import Tensor, nn
 
 from gendrive.data.errors import ReadError
 from gendrive.data.roadmap import SignalState
-from gendrive.features.spec import AgentFeature, FutureFeature, MapElement
+from gendrive.features.spec import AgentFeature, FutureFeature, MapElement, MapFeature
 from gendrive.models.config import EvaluatorConfig, ModelConfig, config_differences
 from gendrive.models.encoder import AgentHistoryEncoder, PolylineEncoder, QueryCentricLayer, polyline_anchor
 from gendrive.models.frames import relative_pose
@@ -84,6 +88,32 @@ def future_tracks(scenes: Tensor, size: Tensor) -> Tensor:
     tracks[..., AgentFeature.LENGTH] = size[:, None, :, None, 0]
     tracks[..., AgentFeature.WIDTH] = size[:, None, :, None, 1]
     return tracks
+
+
+def time_aligned_poses(scenes: Tensor, map_points: Tensor, map_valid: Tensor) -> Tensor:
+    """Each of a scene's N_a + M elements at every future step τ, in the frame of the ego's generated state at τ.
+
+    An agent's pose at τ is its generated state; a polyline's is its valid point nearest the ego at τ (with that
+    point's direction), so a lane's lateral offset from the ego's path is read directly.
+
+    Args:
+        scenes: (B, S, N_a, T_f, D_f) generated states, channels `FutureFeature`, agent 0 the ego.
+        map_points: (B, M, N_p, D_p) polylines, channels `MapFeature`.
+        map_valid: (B, M, N_p) bool.
+
+    Returns:
+        (B, S, N_a + M, T_f, 3) relative poses (Δx, Δy, Δheading) [m, m, rad].
+    """
+    poses = scenes[..., [FutureFeature.X, FutureFeature.Y, FutureFeature.HEADING]].float()  # (B, S, N_a, T, 3)
+    ego = poses[:, :, :1]  # (B, S, 1, T, 3)
+    points = map_points[..., [MapFeature.X, MapFeature.Y, MapFeature.HEADING]].float()  # (B, M, N_p, 3)
+    gap = ego[:, :, :, :, None, :2] - points[:, None, :, None, :, :2]  # (B, S, M, T, N_p, 2)
+    dist = torch.linalg.vector_norm(gap, dim=-1).masked_fill(~map_valid[:, None, :, None, :].bool(), float("inf"))
+    nearest = dist.argmin(dim=-1)  # (B, S, M, T)
+    B, S, M, T = nearest.shape
+    flat = points[:, None, :, None].expand(B, S, M, T, -1, 3)
+    nearest_pose = torch.gather(flat, 4, nearest[..., None, None].expand(-1, -1, -1, -1, 1, 3)).squeeze(4)
+    return torch.cat([relative_pose(ego, poses), relative_pose(ego, nearest_pose)], dim=2)
 
 
 class DecoderLayer(nn.Module):
@@ -135,6 +165,11 @@ class SceneEvaluator(nn.Module):
         )
         self.encoder = nn.ModuleList(QueryCentricLayer(layers) for _ in range(config.encoder_layers))
         self.ln_encoder = nn.LayerNorm(D)
+        if config.future_relations:
+            self.future_relation = RelationEmbedding(
+                D, config.relation_hidden, config.fourier_bands, config.relation_wavelengths, config.heading_harmonics
+            )
+            self.future_step = nn.Parameter(torch.zeros(T_f, D))
         self.decoder = nn.ModuleList(DecoderLayer(layers) for _ in range(config.decoder_layers))
         self.ln_decoder = nn.LayerNorm(D)
         self.score_head = MLP(D, D, 1)
@@ -219,6 +254,10 @@ class SceneEvaluator(nn.Module):
         # 3. decoder: the ego's token attends to its own scene's N_a + M tokens
         ego_relations = self.relation(relative_pose(agent_pose[:, :1], poses))  # (B, L, D)
         ego_relations = ego_relations.repeat_interleave(S, 0).unsqueeze(1)  # (B S, 1, L, D)
+        if cfg.future_relations:  # max over τ of the ego's view of each element at τ, per scene
+            aligned = time_aligned_poses(scenes, batch["map_points"], batch["map_valid"])  # (B, S, L, T, 3)
+            seen = (self.future_relation(aligned) + self.future_step).amax(dim=3)  # (B, S, L, D)
+            ego_relations = ego_relations + seen.flatten(0, 1).unsqueeze(1)
         memory, mask = tokens.unsqueeze(1), scene_valid.unsqueeze(1)  # (B S, 1, L, D), (B S, 1, L)
         query = tokens[:, None, :1]  # 𝒜^e, (B S, 1, 1, D)
         for layer in self.decoder:
