@@ -24,11 +24,19 @@ from gendrive.models.generator import GenDrive
 from gendrive.testing import move_sample, random_batch
 
 TINY = apply_overrides(EvaluatorConfig.small(), ["d_model=32", "num_heads=2", "knn=12"])
-#: the paper's decoder and the one that also sees each element at every future step in the ego's frame then
-BOTH = [TINY, dataclasses.replace(TINY, future_relations=True)]
+#: the paper's decoder; one that also sees each element at every future step in the ego's frame then; one that
+#: also attends to the route; both deviations
+VARIANTS = {
+    "paper": TINY,
+    "future_relations": dataclasses.replace(TINY, future_relations=True),
+    "route": dataclasses.replace(TINY, route=True),
+    "both": dataclasses.replace(TINY, future_relations=True, route=True),
+}
+BOTH = list(VARIANTS.values())
+IDS = list(VARIANTS)
 
 
-@pytest.fixture(scope="module", params=BOTH, ids=["paper", "future_relations"])
+@pytest.fixture(scope="module", params=BOTH, ids=IDS)
 def evaluator(request):
     torch.manual_seed(0)
     return SceneEvaluator(request.param).eval()
@@ -106,7 +114,7 @@ def test_padded_agents_futures_do_not_change_the_scores(evaluator):
         assert not torch.allclose(evaluator(batch, scenes).score, evaluator(batch, moved_ego).score)
 
 
-@pytest.mark.parametrize("config", BOTH, ids=["paper", "future_relations"])
+@pytest.mark.parametrize("config", BOTH, ids=IDS)
 def test_every_parameter_gets_a_gradient_from_both_heads(config):
     torch.manual_seed(1)
     model = SceneEvaluator(config)
@@ -146,13 +154,27 @@ def test_time_aligned_poses_put_each_agent_and_the_nearest_lane_point_in_the_ego
     torch.testing.assert_close(poses[0, 0, 2], expected_lane, atol=1e-5, rtol=0)
 
 
-def test_the_paper_config_has_no_time_aligned_relations_and_old_configs_read_without_them():
-    assert not EvaluatorConfig.paper().future_relations and not EvaluatorConfig.small().future_relations
+def test_the_paper_config_has_neither_deviation_and_old_configs_read_without_them():
+    for preset in (EvaluatorConfig.paper(), EvaluatorConfig.small()):
+        assert not preset.future_relations and not preset.route
     data = TINY.to_dict()
-    del data["future_relations"]  # a checkpoint written before the field existed
+    del data["future_relations"], data["route"]  # a checkpoint written before the fields existed
     assert EvaluatorConfig.from_dict(data) == TINY
     assert "future_relation.mlp.0.weight" not in SceneEvaluator(TINY).state_dict()
-    assert "future_relation.mlp.0.weight" in SceneEvaluator(BOTH[1]).state_dict()
+    assert "future_relation.mlp.0.weight" in SceneEvaluator(VARIANTS["future_relations"]).state_dict()
+    assert not any(k.startswith("route.") for k in SceneEvaluator(TINY).state_dict())
+
+
+def test_with_the_route_the_scores_depend_on_it_and_without_it_they_do_not():
+    batch = random_batch(SMALL, batch_size=1, seed=11)
+    scenes = scenes_of(batch, 3)
+    other = {**batch, "route_points": batch["route_points"].flip(1), "route_valid": batch["route_valid"].flip(1)}
+    other["route_points"] = other["route_points"] + torch.tensor([0.0, 4.0, 0.0])  # the route 4 m to the left
+    torch.manual_seed(0)
+    paper, route = SceneEvaluator(TINY).eval(), SceneEvaluator(VARIANTS["route"]).eval()
+    with torch.no_grad():
+        torch.testing.assert_close(paper(batch, scenes).score, paper(other, scenes).score)
+        assert not torch.allclose(route(batch, scenes).score, route(other, scenes).score)
 
 
 def test_a_scene_of_the_wrong_size_is_refused(evaluator):

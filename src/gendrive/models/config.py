@@ -187,11 +187,14 @@ class EvaluatorConfig(LayerSizes):
         future_relations: a deviation, off in the paper's config: the decoder's relation of each element to the ego
             also embeds that element's pose in the ego's frame at every future step (max over the steps), see
             `gendrive.models.evaluator.time_aligned_poses`; the paper's decoder sees the poses at t only.
+        route: off in the paper's config: the decoder's ego token also attends to the R route polylines (the
+            paper's evaluator reads agents and "the vector map"; its route polylines are listed with the map).
     """
 
     encoder_layers: int = 3
     decoder_layers: int = 3
     future_relations: bool = False
+    route: bool = False
 
     def __post_init__(self) -> None:
         if self.encoder_layers < 1 or self.decoder_layers < 1:

@@ -16,6 +16,9 @@ Inputs: the context sample the scenes were generated from (keys of `gendrive.fea
 3. Decoder: `decoder_layers` (3) cross-attention layers in which the ego's token of that encoding, 𝒜^e ∈ R^{S × 1 ×
    D}, attends to the N_a + M tokens of its own scene (all of them, each with its pose at t in the ego's frame).
    -> 𝒜 ∈ R^{S × D}.
+   With `EvaluatorConfig.route` the ego's decoder also attends to the R route polylines (the generator's
+   denoiser does; the paper lists the route with the vector map, §III-F, and its evaluator input as "the vector
+   map"): the `rules` judge measures progress along the route, which the evaluator otherwise cannot see.
    With `EvaluatorConfig.future_relations` (a deviation, off in the paper's config) each element's relation to
    the ego also gets the ego's view of it at every future step, `time_aligned_poses`: the poses at t alone leave
    the ego to infer from two future tokens where each agent is at τ relative to it, which the measured evaluator
@@ -91,14 +94,14 @@ def future_tracks(scenes: Tensor, size: Tensor) -> Tensor:
 
 
 def time_aligned_poses(scenes: Tensor, map_points: Tensor, map_valid: Tensor) -> Tensor:
-    """Each of a scene's N_a + M elements at every future step τ, in the frame of the ego's generated state at τ.
+    """Each of a scene's N_a agents and M polylines at every future step τ, in the frame of the ego's state at τ.
 
     An agent's pose at τ is its generated state; a polyline's is its valid point nearest the ego at τ (with that
     point's direction), so a lane's lateral offset from the ego's path is read directly.
 
     Args:
         scenes: (B, S, N_a, T_f, D_f) generated states, channels `FutureFeature`, agent 0 the ego.
-        map_points: (B, M, N_p, D_p) polylines, channels `MapFeature`.
+        map_points: (B, M, N_p, D_p) polylines (map, or map and route), channels `MapFeature`.
         map_valid: (B, M, N_p) bool.
 
     Returns:
@@ -170,6 +173,9 @@ class SceneEvaluator(nn.Module):
                 D, config.relation_hidden, config.fourier_bands, config.relation_wavelengths, config.heading_harmonics
             )
             self.future_step = nn.Parameter(torch.zeros(T_f, D))
+        if config.route:
+            self.route = PolylineEncoder(layers)
+            self.ln_route = nn.LayerNorm(D)
         self.decoder = nn.ModuleList(DecoderLayer(layers) for _ in range(config.decoder_layers))
         self.ln_decoder = nn.LayerNorm(D)
         self.score_head = MLP(D, D, 1)
@@ -195,6 +201,39 @@ class SceneEvaluator(nn.Module):
             + self.speed_limit(limit_feats)
         )
         return tokens, pose, valid.any(-1)
+
+    def decoder_memory(
+        self, batch: dict[str, Tensor], scenes: Tensor, tokens: Tensor, poses: Tensor, valid: Tensor, ego_pose: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        """What the ego's token attends to in each of the B·S scenes: the keys and values, their relations to the
+        ego, their validity.
+
+        Args:
+            batch: the B context samples.
+            scenes: (B, S, N_a, T_f, D_f) the generated scenes.
+            tokens: (B S, L, D) the encoded scenes 𝒮^e; poses (B, L, 3) and valid (B, L) of their elements at t.
+            ego_pose: (B, 1, 3) the ego at t.
+
+        Returns:
+            (B S, 1, L', D) memory, (B S, 1, L', D) relations, (B S, 1, L') mask: L' = L, or L + R with `route`
+            (the R route polylines through their own polyline encoder, as the generator's ego-route attention).
+        """
+        cfg, S = self.config, scenes.shape[1]
+        points, point_ok = batch["map_points"].float(), batch["map_valid"].bool()
+        if cfg.route:
+            route_points, route_valid = batch["route_points"].float(), batch["route_valid"].bool()
+            route_pose, route_ok = polyline_anchor(route_points, route_valid), route_valid.any(-1)
+            route = self.ln_route(self.route(route_points, route_valid, route_pose))  # (B, R, D)
+            route = torch.where(route_ok.unsqueeze(-1), route, 0.0).repeat_interleave(S, 0)
+            tokens = torch.cat([tokens, route], dim=1)
+            poses, valid = torch.cat([poses, route_pose], dim=1), torch.cat([valid, route_ok], dim=1)
+            points, point_ok = torch.cat([points, route_points], dim=1), torch.cat([point_ok, route_valid], dim=1)
+        relations = self.relation(relative_pose(ego_pose, poses)).repeat_interleave(S, 0)  # (B S, L', D)
+        if cfg.future_relations:  # max over τ of the ego's view of each element at τ, per scene
+            aligned = time_aligned_poses(scenes, points, point_ok)  # (B, S, L', T, 3)
+            seen = (self.future_relation(aligned) + self.future_step).amax(dim=3)  # (B, S, L', D)
+            relations = relations + seen.flatten(0, 1)
+        return tokens.unsqueeze(1), relations.unsqueeze(1), valid.repeat_interleave(S, 0).unsqueeze(1)
 
     def forward(self, batch: dict[str, Tensor], scenes: Tensor) -> SceneScores:
         """Score S generated scenes of each of B contexts in one pass.
@@ -251,14 +290,8 @@ class SceneEvaluator(nn.Module):
         scene_valid = valid.repeat_interleave(S, 0)  # (B S, L)
         tokens = torch.where(scene_valid.unsqueeze(-1), self.ln_encoder(x), 0.0)  # 𝒮^e, (B S, L, D)
 
-        # 3. decoder: the ego's token attends to its own scene's N_a + M tokens
-        ego_relations = self.relation(relative_pose(agent_pose[:, :1], poses))  # (B, L, D)
-        ego_relations = ego_relations.repeat_interleave(S, 0).unsqueeze(1)  # (B S, 1, L, D)
-        if cfg.future_relations:  # max over τ of the ego's view of each element at τ, per scene
-            aligned = time_aligned_poses(scenes, batch["map_points"], batch["map_valid"])  # (B, S, L, T, 3)
-            seen = (self.future_relation(aligned) + self.future_step).amax(dim=3)  # (B, S, L, D)
-            ego_relations = ego_relations + seen.flatten(0, 1).unsqueeze(1)
-        memory, mask = tokens.unsqueeze(1), scene_valid.unsqueeze(1)  # (B S, 1, L, D), (B S, 1, L)
+        # 3. decoder: the ego's token attends to its own scene's N_a + M tokens (and the route's R with `route`)
+        memory, ego_relations, mask = self.decoder_memory(batch, scenes, tokens, poses, valid, agent_pose[:, :1])
         query = tokens[:, None, :1]  # 𝒜^e, (B S, 1, 1, D)
         for layer in self.decoder:
             query = layer(query, memory, ego_relations, mask)
