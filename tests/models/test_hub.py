@@ -80,16 +80,21 @@ def test_the_shipped_checkpoint_loads_by_name_with_its_recipe():
     assert (folder / hub.WEIGHTS_FILE).stat().st_size <= 20 * 2**20
 
 
-def test_the_shipped_evaluator_loads_by_name_for_the_shipped_generators():
-    """`-p evaluator=pretrained:sumo-small-evaluator-v1` works with the generators it was trained for."""
+@pytest.mark.parametrize(
+    "name, future_relations", [("sumo-small-evaluator-v1", False), ("sumo-small-evaluator-v2", True)]
+)
+def test_the_shipped_evaluators_load_by_name_for_the_shipped_generators(name, future_relations):
+    """`-p evaluator=pretrained:NAME` works with the generators it was trained for; v2 has the time-aligned
+    relations, v1 the paper's decoder."""
     import json
 
     from gendrive.models.evaluator import SceneEvaluator, check_generator, generator_config
     from gendrive.planning.gendrive_planner import GenDrivePlanner
 
-    folder = resolve_checkpoint("pretrained:sumo-small-evaluator-v1")
+    folder = resolve_checkpoint(f"pretrained:{name}")
     evaluator = SceneEvaluator.from_pretrained(folder)
     assert evaluator.config.encoder_layers == 3 and evaluator.config.decoder_layers == 3
+    assert evaluator.config.future_relations == future_relations and not evaluator.config.route
     for generator in ("sumo-small-v2-avg20k", "sumo-small-v3"):
         check_generator(folder, generator_config(f"pretrained:{generator}"))
         assert GenDrivePlanner.validate_options(
