@@ -109,6 +109,7 @@ ABLATIONS = (
     ("ddpo_rules_alpha1_ema20k_vs_zero.json", "from the average at 20k: the `rules` reward instead of zero reward"),
     ("ddpo_rules_vs_pdm_alpha1_ema20k.json", "from the average at 20k: the `rules` reward instead of the PDM reward"),
     ("ema20k_multi_learned_futrel_vs_v1.json", "Multiple + Learned: evaluator v2 (time-aligned) instead of v1"),
+    ("ddpo_learned_v2_alpha1_ema20k_vs_zero.json", "from the average at 20k: reward evaluator v2 instead of zero"),
 )
 
 
