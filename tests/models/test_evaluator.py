@@ -32,11 +32,11 @@ VARIANTS = {
     "route": dataclasses.replace(TINY, route=True),
     "both": dataclasses.replace(TINY, future_relations=True, route=True),
 }
-BOTH = list(VARIANTS.values())
+CONFIGS = list(VARIANTS.values())
 IDS = list(VARIANTS)
 
 
-@pytest.fixture(scope="module", params=BOTH, ids=IDS)
+@pytest.fixture(scope="module", params=CONFIGS, ids=IDS)
 def evaluator(request):
     torch.manual_seed(0)
     return SceneEvaluator(request.param).eval()
@@ -114,7 +114,7 @@ def test_padded_agents_futures_do_not_change_the_scores(evaluator):
         assert not torch.allclose(evaluator(batch, scenes).score, evaluator(batch, moved_ego).score)
 
 
-@pytest.mark.parametrize("config", BOTH, ids=IDS)
+@pytest.mark.parametrize("config", CONFIGS, ids=IDS)
 def test_every_parameter_gets_a_gradient_from_both_heads(config):
     torch.manual_seed(1)
     model = SceneEvaluator(config)

@@ -112,10 +112,8 @@ def time_aligned_poses(scenes: Tensor, map_points: Tensor, map_valid: Tensor) ->
     points = map_points[..., [MapFeature.X, MapFeature.Y, MapFeature.HEADING]].float()  # (B, M, N_p, 3)
     gap = ego[:, :, :, :, None, :2] - points[:, None, :, None, :, :2]  # (B, S, M, T, N_p, 2)
     dist = torch.linalg.vector_norm(gap, dim=-1).masked_fill(~map_valid[:, None, :, None, :].bool(), float("inf"))
-    nearest = dist.argmin(dim=-1)  # (B, S, M, T)
-    B, S, M, T = nearest.shape
-    flat = points[:, None, :, None].expand(B, S, M, T, -1, 3)
-    nearest_pose = torch.gather(flat, 4, nearest[..., None, None].expand(-1, -1, -1, -1, 1, 3)).squeeze(4)
+    nearest = dist.argmin(dim=-1)[..., None, None]  # (B, S, M, T, 1, 1)
+    nearest_pose = torch.take_along_dim(points[:, None, :, None], nearest, dim=4).squeeze(4)  # (B, S, M, T, 3)
     return torch.cat([relative_pose(ego, poses), relative_pose(ego, nearest_pose)], dim=2)
 
 
