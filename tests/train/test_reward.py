@@ -24,6 +24,7 @@ from gendrive.testing import random_sample
 from gendrive.train.checkpoint import list_checkpoints
 from gendrive.train.reward import (
     FILTER_JUDGE,
+    PDM_JUDGE,
     PairDataset,
     Preference,
     bradley_terry_loss,
@@ -262,6 +263,7 @@ def test_a_preference_store_is_read_with_one_row_per_label_and_the_filter_decide
         store.add_labels("vlm", "gpt", [store_module.Label(judged[0], "B")])
     data = PairDataset.from_store(tmp_path / "store")
     assert data.judges == sorted([FILTER_JUDGE, "rules", "vlm"]) and len(data) == 5
+    assert data.pdm_score_a is None and data.pdm_score_b is None  # no pdm judge labels: no PDM columns
     assert list(data.context_keys) == ["road@0", "road@1"]
     rows = {
         (j, int(c), int(a)): int(p)
@@ -276,6 +278,20 @@ def test_a_preference_store_is_read_with_one_row_per_label_and_the_filter_decide
     }
     np.testing.assert_array_equal(data.scenes, pairs.scenes)
     assert data.training_rows("rules").sum() == 4 and data.training_rows("rules", include_filtered=False).sum() == 2
+
+    # the pdm judge's recorded scores reach every row of the pair it scored, for the held-out PDM ranking
+    with store_module.PreferenceStore.open(tmp_path / "store") as store:
+        details = {"score_a": 0.25, "score_b": 0.75}
+        store.add_labels(PDM_JUDGE, "auto", [store_module.Label(judged[0], "B", "", details)])
+        store.add_labels(PDM_JUDGE, "auto", [store_module.Label(judged[1], "failed", "pdm: no map")])
+    data = PairDataset.from_store(tmp_path / "store")
+    scored = data.context == 0
+    scored &= (data.sample_a == 0) & (data.judge != FILTER_JUDGE)
+    assert sorted(data.judge[scored]) == [PDM_JUDGE, "rules", "vlm"]
+    np.testing.assert_array_equal(data.pdm_score_a[scored], 0.25)
+    np.testing.assert_array_equal(data.pdm_score_b[scored], 0.75)
+    assert np.isnan(data.pdm_score_a[~scored]).all() and np.isnan(data.pdm_score_b[~scored]).all()
+    assert pytest.importorskip("gendrive.prefs.judges").PDMJudge.name == PDM_JUDGE
 
 
 @pytest.mark.slow

@@ -622,6 +622,17 @@ class PreferenceStore:
         names = ("pair_id", "judge", "labeller", "label", "reason", "details", "created")
         return [{**dict(zip(names, r, strict=True)), "details": json.loads(r[5])} for r in rows]
 
+    def side_scores(self, judge: str) -> dict[int, tuple[float, float]]:
+        """pair id -> (score of side A, score of side B) that a scoring judge recorded in its labels' details
+        (`score_a`, `score_b`; e.g. the `pdm` judge's PDM scores); pairs without both, and failed labels, left out.
+        """
+        rows = self.connection.execute(
+            "SELECT pair_id, json_extract(details, '$.score_a'), json_extract(details, '$.score_b') FROM labels "
+            "WHERE judge = ? AND label != 'failed'",
+            (judge,),
+        ).fetchall()
+        return {int(p): (float(a), float(b)) for p, a, b in rows if a is not None and b is not None}
+
     # -- failures --------------------------------------------------------------------------------------------
 
     def add_failure(self, stage: str, item: str, reason: str) -> None:

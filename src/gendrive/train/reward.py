@@ -77,6 +77,8 @@ class Preference(IntEnum):
 
 #: the judge name of the pairs the collision / off-road filters decided (the store's labeller `filter`)
 FILTER_JUDGE = "filter"
+#: the judge whose labels in a store record both sides' PDM scores (`gendrive.prefs.judges.PDMJudge.name`)
+PDM_JUDGE = "pdm"
 
 
 def preference_target(preferred: Tensor) -> Tensor:
@@ -277,6 +279,8 @@ class PairDataset:
     def from_store(cls, root: str | Path, judges: list[str] | None = None) -> PairDataset:
         """The labelled pairs of a preference store (`PreferenceStore.training_pairs`), ties included: one row
         per judge label (every judge's, or those of `judges`) and one per filter-decided pair (`FILTER_JUDGE`).
+        Where the `pdm` judge has labelled a pair, every row of that pair carries the PDM scores of both sides it
+        recorded (NaN elsewhere; no PDM columns when it labelled none), for the held-out report's PDM ranking.
 
         Raises:
             StoreError (a ValueError): no store at `root`.
@@ -289,6 +293,7 @@ class PairDataset:
             parts = [(FILTER_JUDGE, store.training_pairs(FILTER_JUDGE, include_filtered=True, include_ties=True))]
             parts += [(j, store.training_pairs(j, include_filtered=False, include_ties=True)) for j in names]
             features = store.feature_config
+            pdm = store.side_scores(PDM_JUDGE)
         keys = sorted({str(k) for _, part in parts for k in part.scene_keys})
         if not keys:
             raise NotEnoughPairsError(f"{root}: the preference store holds no labelled pairs yet")
@@ -306,6 +311,8 @@ class PairDataset:
             if not scenes.size:
                 scenes = np.zeros((len(keys), *part.scenes.shape[1:]), np.float32)
             scenes[rows] = part.scenes
+        pair_ids = np.concatenate([p.pair_id for _, p in parts])
+        pdm_scores = np.array([pdm.get(int(i), (np.nan, np.nan)) for i in pair_ids], np.float32).reshape(-1, 2)
         return cls(
             features=features,
             context_keys=np.array(keys, dtype=str),
@@ -316,6 +323,8 @@ class PairDataset:
             sample_b=np.concatenate([p.sample_b for _, p in parts]).astype(np.int64),
             judge=np.concatenate([np.full(len(p), j) for j, p in parts]).astype(str),
             preferred=np.concatenate([p.preferred for _, p in parts]).astype(np.int8),
+            pdm_score_a=pdm_scores[:, 0] if pdm else None,
+            pdm_score_b=pdm_scores[:, 1] if pdm else None,
         )
 
 
