@@ -106,3 +106,22 @@ def test_the_shipped_evaluators_load_by_name_for_the_shipped_generators(name, fu
         GenDrivePlanner.validate_options(
             checkpoint="pretrained:sumo-small-v3", samples=16, select="pdm", evaluator=str(folder)
         )
+
+
+@pytest.mark.parametrize(
+    "fine_tune, base",
+    [
+        ("sumo-small-v2-ddpo-pdm", "sumo-small-v2"),
+        ("sumo-small-v3", "sumo-small-v2-avg20k"),
+        ("sumo-small-v4", "sumo-small-v2-avg20k"),
+    ],
+)
+def test_the_shipped_fine_tunes_keep_their_base_encoder_bit_for_bit(fine_tune, base):
+    """DDPO trains the denoiser only (the paper's frozen encoder): each published fine-tune's encoder is its
+    published base's, and its denoiser is not."""
+    tuned = load_file(resolve_checkpoint(f"pretrained:{fine_tune}") / hub.WEIGHTS_FILE)
+    start = load_file(resolve_checkpoint(f"pretrained:{base}") / hub.WEIGHTS_FILE)
+    assert tuned.keys() == start.keys()
+    encoder = [k for k in tuned if k.startswith("encoder.")]
+    assert encoder and all(torch.equal(tuned[k], start[k].to(tuned[k].dtype)) for k in encoder)
+    assert any(not torch.equal(tuned[k], start[k].to(tuned[k].dtype)) for k in tuned if k.startswith("denoiser."))
