@@ -114,6 +114,12 @@ ABLATIONS = (
     ("ddpo_learned_v2_alpha0.3_vs_alpha1_ema20k.json", "DDPO, reward v2: alpha 0.3 instead of 1"),
     ("ddpo_learned_v2_alpha0.1_ema20k_vs_zero.json", "from the average at 20k: reward v2 at alpha 0.1 instead of zero"),
     ("ddpo_learned_v2_alpha0.1_vs_alpha0.3_ema20k.json", "DDPO, reward v2: alpha 0.1 instead of 0.3"),
+    ("ddpo_pdm_alpha0.3_ema20k_vs_zero.json", "from the average at 20k: PDM reward at alpha 0.3 instead of zero"),
+    ("ddpo_pdm_vs_learned_v2_alpha0.3_ema20k.json", "DDPO at alpha 0.3: the PDM reward instead of evaluator v2"),
+    ("ft_v4_multi_vs_single.json", "`sumo-small-v4`: 16 samples + evaluator v2 instead of one sample"),
+    ("ft_v4_multi_vs_base_multi_learned_v2.json", "Multiple + evaluator v2: `sumo-small-v4` instead of its base"),
+    ("ft_v4_single_vs_base_multi_learned_v2.json", "`sumo-small-v4` single, not base + 16 samples + evaluator v2"),
+    ("ft_v4_multi_vs_base_single.json", "`sumo-small-v4` + 16 samples + evaluator v2 instead of its base single"),
     ("ft_v2reward_multi_vs_single.json", "fine-tuned (reward v2, alpha 1): 16 samples + evaluator v2 instead of one"),
     ("ft_v2reward_multi_vs_base_multi_learned_v2.json", "Multiple + evaluator v2: reward-v2 fine-tune, not its base"),
 )
