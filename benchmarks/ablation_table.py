@@ -109,7 +109,7 @@ ABLATIONS = (
     ("ddpo_rules_alpha1_ema20k_vs_zero.json", "from the average at 20k: the `rules` reward instead of zero reward"),
     ("ddpo_rules_vs_pdm_alpha1_ema20k.json", "from the average at 20k: the `rules` reward instead of the PDM reward"),
     ("ema20k_multi_learned_futrel_vs_v1.json", "Multiple + Learned: evaluator v2 (time-aligned) instead of v1"),
-    ("ema20k_multi_learned_futrel3600_vs_1600.json", "Multiple + Learned: evaluator v2's run at step 3600 instead of 1600"),
+    ("ema20k_multi_learned_futrel3600_vs_1600.json", "Multiple + Learned: evaluator v2's run, step 3600 not 1600"),
     ("ddpo_learned_v2_alpha1_ema20k_vs_zero.json", "from the average at 20k: reward evaluator v2 instead of zero"),
     ("ddpo_learned_v2_alpha0.3_ema20k_vs_zero.json", "from the average at 20k: reward v2 at alpha 0.3 instead of zero"),
     ("ddpo_learned_v2_alpha0.3_vs_alpha1_ema20k.json", "DDPO, reward v2: alpha 0.3 instead of 1"),
