@@ -4,9 +4,9 @@ Usage:
     python benchmarks/reward_agreement.py --data runs/cache10k --generator runs/ema-ckpts/step-00020000 \
         --rewards rules,pdm,runs/reward-ema20k --contexts 64 --samples 8 [--split train] [--seed 0]
 
-What `gendrive train ddpo` does at a step, without the update: `--contexts` contexts of the split (a seeded random
-choice), `--samples` unguided scenes of each from the generator (Alg. 1 line 3, `gendrive.train.ddpo.rollout`),
-each scene scored by every reward (`gendrive.sim.rewards.reward_from_name`, as `--reward` names them). For every
+What `gendrive train ddpo` does at a step, without the update (`step_samples.py`: `--contexts` contexts of the
+split, `--samples` unguided scenes of each), each scene scored by every reward (`gendrive.sim.rewards
+.reward_from_name`, as `--reward` names them). For every
 two rewards: the mean over contexts of Spearman's rank correlation between their scores of a context's samples
 (contexts where either is constant left out), the share of sample pairs of a context both order the same way
 (pairs either scores equal left out; and over the pairs a judge reward, `rules` or `pdm`, would decide: its score
@@ -29,12 +29,8 @@ import numpy as np
 import torch
 from scipy.stats import spearmanr
 
-from gendrive.features.dataset import CachedSamples
-from gendrive.models.generator import GenDrive
-from gendrive.planning.gendrive_planner import resolve_checkpoint
-from gendrive.prefs import rules_reward
-from gendrive.sim.rewards import RewardContext, reward_from_name
-from gendrive.train.ddpo import SAMPLE_INDEX, normalize_rewards, rollout
+import step_samples
+from gendrive.train.ddpo import normalize_rewards
 from machine_facts import machine
 
 OUT = Path(__file__).parent / "results" / "reward_agreement.json"
@@ -70,37 +66,18 @@ def agreement(x: np.ndarray, y: np.ndarray, margin_x: float, margin_y: float) ->
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--data", required=True, help="a sample cache (the fine-tuning data)")
-    parser.add_argument("--split", default="train")
-    parser.add_argument("--generator", required=True, help="a run, checkpoint or pretrained:NAME")
-    parser.add_argument("--rewards", required=True, help="comma-separated --reward names of gendrive train ddpo")
-    parser.add_argument("--contexts", type=int, default=64)
-    parser.add_argument("--samples", type=int, default=8)
-    parser.add_argument("--seed", type=int, default=0)
+    step_samples.add_arguments(parser)
     parser.add_argument("--tie-margin", type=float, default=0.05, help="the judge rewards' (rules, pdm) tie margin")
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args()
-    torch.set_num_threads(1)
     facts_before, started = machine(), time.perf_counter()
 
-    samples = CachedSamples(args.data, args.split)
-    base = resolve_checkpoint(args.generator)
-    model = GenDrive.from_pretrained(base).eval()
-    rules_reward.register()
-    context = RewardContext(samples, None, torch.device("cpu"), str(base))
-    names = args.rewards.split(",")
-    rewards = {name: reward_from_name(name, context) for name in names}
-    indices = np.random.default_rng(args.seed).permutation(len(samples))[: args.contexts].tolist()
-    generator = torch.Generator().manual_seed(args.seed)
+    rewards, steps = step_samples.rewards_and_steps(args)
+    names = list(rewards)
     scores: dict[str, list[np.ndarray]] = {name: [] for name in names}
-    for start in range(0, len(indices), 8):  # 8 contexts per generation, as a small DDPO step
-        chunk = indices[start : start + 8]
-        batch = samples[chunk]
-        batch[SAMPLE_INDEX] = torch.tensor(chunk)
-        scenes = rollout(model, batch, args.samples, generator).scenes
+    for batch, scenes in steps:
         for name, reward in rewards.items():
             scores[name].append(reward(batch, scenes).double().numpy())
-        print(f"{start + len(chunk)}/{len(indices)} contexts", flush=True)
     table = {name: np.concatenate(parts) for name, parts in scores.items()}
     margin = {name: args.tie_margin if name in JUDGE_REWARDS else 0.0 for name in names}
 

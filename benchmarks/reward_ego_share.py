@@ -6,8 +6,8 @@ Usage:
 
 DDPO's ratio ρ_k is the ego's transition probability (issue 11, Eq. (6)), so an advantage only teaches the ego
 what the ego did. A reward that scores the whole generated scene (`rules`, a learned evaluator) also varies with
-what the other agents were generated to do. For `--contexts` contexts of the split and `--samples` unguided
-scenes of each (Alg. 1 line 3, `gendrive.train.ddpo.rollout`, as `reward_agreement.py` draws them), every reward
+what the other agents were generated to do. For a DDPO step's own samples (`step_samples.py`: `--contexts`
+contexts of the split, `--samples` unguided scenes of each, as `reward_agreement.py` draws them), every reward
 scores three versions of the S scenes:
 
 * `joint`: the scenes as generated;
@@ -30,15 +30,10 @@ import time
 from pathlib import Path
 
 import numpy as np
-import torch
 from scipy.stats import spearmanr
 
-from gendrive.features.dataset import CachedSamples
-from gendrive.models.generator import GenDrive, Generation
-from gendrive.planning.gendrive_planner import resolve_checkpoint
-from gendrive.prefs import rules_reward
-from gendrive.sim.rewards import RewardContext, reward_from_name
-from gendrive.train.ddpo import SAMPLE_INDEX, rollout
+import step_samples
+from gendrive.models.generator import Generation
 from machine_facts import machine
 
 OUT = Path(__file__).parent / "results" / "reward_ego_share.json"
@@ -70,44 +65,24 @@ def spread(joint: np.ndarray, ego: np.ndarray, others: np.ndarray) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--data", required=True, help="a sample cache (the fine-tuning data)")
-    parser.add_argument("--split", default="train")
-    parser.add_argument("--generator", required=True, help="a run, checkpoint or pretrained:NAME")
-    parser.add_argument("--rewards", required=True, help="comma-separated --reward names of gendrive train ddpo")
-    parser.add_argument("--contexts", type=int, default=64)
-    parser.add_argument("--samples", type=int, default=8)
-    parser.add_argument("--seed", type=int, default=0)
+    step_samples.add_arguments(parser)
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args()
-    torch.set_num_threads(1)
     facts_before, started = machine(), time.perf_counter()
 
-    samples = CachedSamples(args.data, args.split)
-    base = resolve_checkpoint(args.generator)
-    model = GenDrive.from_pretrained(base).eval()
-    rules_reward.register()
-    context = RewardContext(samples, None, torch.device("cpu"), str(base))
-    names = args.rewards.split(",")
-    rewards = {name: reward_from_name(name, context) for name in names}
-    indices = np.random.default_rng(args.seed).permutation(len(samples))[: args.contexts].tolist()
-    generator = torch.Generator().manual_seed(args.seed)
+    rewards, steps = step_samples.rewards_and_steps(args)
     versions = ("joint", "ego", "others")
-    scores: dict[str, dict[str, list[np.ndarray]]] = {n: {v: [] for v in versions} for n in names}
-    for start in range(0, len(indices), 8):  # 8 contexts per generation, as a small DDPO step
-        chunk = indices[start : start + 8]
-        batch = samples[chunk]
-        batch[SAMPLE_INDEX] = torch.tensor(chunk)
-        scenes = rollout(model, batch, args.samples, generator).scenes
+    scores: dict[str, dict[str, list[np.ndarray]]] = {n: {v: [] for v in versions} for n in rewards}
+    for batch, scenes in steps:
         variants = {"joint": scenes, "ego": swap_agents(scenes, True), "others": swap_agents(scenes, False)}
         for name, reward in rewards.items():
             for version, variant in variants.items():
                 scores[name][version].append(reward(batch, variant).double().numpy())
-        print(f"{start + len(chunk)}/{len(indices)} contexts", flush=True)
 
     report = {
         "command": "python benchmarks/reward_ego_share.py "
         + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k != "out"),
-        "rewards": {name: spread(*(np.concatenate(scores[name][v]) for v in versions)) for name in names},
+        "rewards": {name: spread(*(np.concatenate(scores[name][v]) for v in versions)) for name in rewards},
         "seconds": time.perf_counter() - started,
         "machine_before": facts_before,
         "machine_after": machine(),
