@@ -117,6 +117,8 @@ ABLATIONS = (
     ("ddpo_learned_v2_alpha0.1_vs_alpha0.3_ema20k.json", "DDPO, reward v2: alpha 0.1 instead of 0.3"),
     ("ddpo_learned_v2_alpha0.3_step400_vs_300.json", "DDPO, reward v2, alpha 0.3: step 400 instead of 300"),
     ("ddpo_learned_v2_alpha0.3_step600_vs_300.json", "DDPO, reward v2, alpha 0.3: step 600 instead of 300"),
+    ("ddpo_learned_v2_alpha0.3_step600_vs_zero600.json", "DDPO to step 600: reward v2 (alpha 0.3) instead of zero"),
+    ("ddpo_zero_alpha1_ema20k_step600_vs_300.json", "DDPO control, zero reward from the average: step 600, not 300"),
     ("ddpo_pdm_alpha0.3_ema20k_vs_zero.json", "from the average at 20k: PDM reward at alpha 0.3 instead of zero"),
     ("ddpo_pdm_vs_learned_v2_alpha0.3_ema20k.json", "DDPO at alpha 0.3: the PDM reward instead of evaluator v2"),
     ("ft_v4_multi_vs_single.json", "`sumo-small-v4`: 16 samples + evaluator v2 instead of one sample"),
