@@ -22,8 +22,7 @@ import torch
 from safetensors.torch import load_file
 
 from gendrive.models.generator import WEIGHTS_FILE
-from gendrive.planning.gendrive_planner import resolve_checkpoint
-from gendrive.train.checkpoint import checkpoint_dir
+from gendrive.train.checkpoint import checkpoint_dir, resolve_checkpoint
 
 OUT = Path(__file__).parent / "results" / "ddpo_reward_share.json"
 

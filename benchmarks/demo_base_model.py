@@ -37,7 +37,9 @@ def main() -> None:
     parser.add_argument("--ema", type=float, default=0.0)
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
-    config = DemoConfig(out=args.out, perturb=args.perturb, ema=args.ema, workers=args.workers, pretrained="")
+    config = DemoConfig(
+        out=args.out, perturb=args.perturb, ema=args.ema, workers=args.workers, pretrained="", pref_model="trained"
+    )
     torch.set_num_threads(config.threads)
     paths = DemoPaths(Path(args.out))
     paths.out.mkdir(parents=True, exist_ok=True)

@@ -24,10 +24,10 @@ import torch
 
 from gendrive.features.dataset import CachedSamples
 from gendrive.models.generator import GenDrive
-from gendrive.planning.gendrive_planner import resolve_checkpoint
 from gendrive.prefs.anchors import Anchors
 from gendrive.prefs.generate import choose_samples, scene_stats
 from gendrive.prefs.guidance import guided_generate
+from gendrive.train.checkpoint import resolve_checkpoint
 from machine_facts import machine
 
 OUT = Path(__file__).parent / "results" / "guidance_sweep.json"

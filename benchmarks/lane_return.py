@@ -26,7 +26,7 @@ import torch
 from checkpoint_probe import validation_batch, write_runs
 from gendrive.features.spec import AgentFeature, FutureFeature, MapFeature
 from gendrive.models.generator import GenDrive
-from gendrive.planning.gendrive_planner import resolve_checkpoint
+from gendrive.train.checkpoint import resolve_checkpoint
 from machine_facts import machine
 
 OUT = Path(__file__).parent / "results" / "lane_return.json"

@@ -30,7 +30,7 @@ from gendrive.features.dataset import CachedSamples
 from gendrive.features.sample import SampleBuilder
 from gendrive.features.spec import AgentFeature
 from gendrive.models.generator import GenDrive
-from gendrive.planning.gendrive_planner import resolve_checkpoint
+from gendrive.train.checkpoint import resolve_checkpoint
 
 RESULT = Path(__file__).resolve().parent / "results" / "model_checks.json"
 

@@ -15,9 +15,9 @@ from torch import Tensor
 
 from gendrive.features.dataset import CachedSamples
 from gendrive.models.generator import GenDrive, Generation
-from gendrive.planning.gendrive_planner import resolve_checkpoint
 from gendrive.prefs import rules_reward
 from gendrive.sim.rewards import RewardContext, reward_from_name
+from gendrive.train.checkpoint import resolve_checkpoint
 from gendrive.train.ddpo import SAMPLE_INDEX, RewardFn, rollout
 
 CONTEXTS_PER_STEP = 8

@@ -26,7 +26,7 @@ from checkpoint_probe import validation_batch, write_runs
 from gendrive.features.spec import AgentFeature, FutureFeature
 from gendrive.models.frames import to_local, wrap_angle
 from gendrive.models.generator import GenDrive
-from gendrive.planning.gendrive_planner import resolve_checkpoint
+from gendrive.train.checkpoint import resolve_checkpoint
 from machine_facts import machine
 
 OUT = Path(__file__).parent / "results" / "turn_fidelity.json"

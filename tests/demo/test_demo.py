@@ -18,7 +18,9 @@ from gendrive.demo.config import DemoConfig, DemoPaths
 from gendrive.demo.pipeline import REACTIVE_ROWS, build_stages, planner_runs, reactive_runs
 from gendrive.demo.preferences import pick_views
 from gendrive.demo.stages import StageRunner
-from gendrive.demo.table1 import table1_label
+from gendrive.demo.table1 import table1_rows
+from gendrive.models.hub import pretrained_path
+from gendrive.train.preference_store import PreferenceStore
 
 TINY = ["--scenarios", "8", "--train-steps", "60", "--eval-scenarios", "2", "--samples", "2", "--cases", "1"]
 # the evaluator and fine-tuning stages at tiny sizes: 3 scenes of 4 guided samples, 6 pairs each (every pair kept
@@ -27,9 +29,9 @@ TINY = ["--scenarios", "8", "--train-steps", "60", "--eval-scenarios", "2", "--s
 TINY_EVALUATOR = ["--anchors", "4", "--pref-scenes", "3", "--pairs", "6", "--min-discrepancy", "0"]
 TINY_EVALUATOR += ["--reward-steps", "2", "--reward-batch", "4", "--pair-views", "2"]
 TINY_EVALUATOR += ["--ddpo-steps", "1", "--ddpo-scenes", "4", "--ddpo-samples-per-context", "2"]
-NEW_ROWS = ("gendrive_multi_learned", "finetuned_single", "finetuned_multi")
+NEW_ROWS = ("published_multi_learned", "finetuned_single", "finetuned_multi")
 #: the stages downstream of the judge
-AFTER_JUDGE = ["prefs-judge", "pair-views", "reward", "eval-gendrive_multi_learned", "ddpo"]
+AFTER_JUDGE = ["prefs-judge", "pair-views", "reward", "eval-published_multi_learned", "ddpo"]
 AFTER_JUDGE += ["eval-finetuned_single", "eval-finetuned_multi", "report"]
 
 
@@ -107,9 +109,15 @@ def test_tiny_demo_writes_a_report_whose_numbers_are_the_saved_summaries(demo_ru
 def test_the_evaluator_and_fine_tuning_stages_add_their_rows_and_judged_pictures(demo_runs):
     out, runs = demo_runs
     report = runs["first"]["report"]
-    learned = json.loads((out / "eval" / "gendrive_multi_learned" / "config.json").read_text())["eval"]
+    # by default the evaluator and the fine-tune start from the published checkpoint, not the demo's model
+    published = DemoConfig().published
+    learned = json.loads((out / "eval" / "published_multi_learned" / "config.json").read_text())["eval"]
     assert learned["samples"] == 2 and "select=learned" in learned["options"]
-    assert f"evaluator={out / 'reward'}" in learned["options"] and learned["checkpoint"] == str(out / "train")
+    assert f"evaluator={out / 'reward'}" in learned["options"] and learned["checkpoint"] == published
+    with PreferenceStore.open(out / "prefs" / "scenes") as store:
+        generated = store.meta("settings.generate")
+    reward = json.loads((out / "reward" / "config.json").read_text())
+    assert {generated["checkpoint"], reward["train"]["generator"]} <= {published, str(pretrained_path(published))}
     tuned = json.loads((out / "eval" / "finetuned_multi" / "config.json").read_text())["eval"]
     assert tuned["checkpoint"] == str(out / "ddpo") and f"evaluator={out / 'reward'}" in tuned["options"]
     single = json.loads((out / "eval" / "finetuned_single" / "config.json").read_text())["eval"]
@@ -117,6 +125,7 @@ def test_the_evaluator_and_fine_tuning_stages_add_their_rows_and_judged_pictures
 
     ddpo = json.loads((out / "ddpo" / "config.json").read_text())["ddpo"]
     assert (ddpo["steps"], ddpo["scenes_per_step"], ddpo["reward"]) == (1, 4, "learned")
+    assert (ddpo["lr"], ddpo["regularizer_weight"]) == (1e-4, 0.3) and "sumo-small-v2" in ddpo["base"]
     assert list((out / "ddpo" / "checkpoints").iterdir())
     val = json.loads((out / "reward" / "val.json").read_text())
     assert val["step"] == 2 and val["pairs"]["train_pairs"] > 0
@@ -199,7 +208,7 @@ def test_no_reactive_leaves_out_exactly_the_cls_r_stages_and_changes_no_other_st
     assert all(run.agents == "idm" and run.label == f"{label}_reactive" for label, run in runs.items())
     assert runs["published_single"].checkpoint and runs["gendrive_single"].samples == 1
     assert reactive_runs(DemoConfig(reactive=False)) == {} and "published_single" not in reactive_runs(
-        DemoConfig(pretrained="")
+        DemoConfig(pretrained="", pref_model="trained")
     )
 
 
@@ -216,11 +225,47 @@ def test_pictured_pairs_are_decided_ones_of_distinct_scenes_first_then_ties():
     assert pick_views(labels, 0) == []
 
 
-def test_only_the_pdm_selected_multiple_row_is_tables_multiple_pdm():
-    assert table1_label("gendrive_multi", "pdm") == "base_multi_pdm"
-    assert table1_label("gendrive_multi", "medoid") is None
-    assert table1_label("finetuned_multi", "medoid") == "finetuned_multi"
-    assert table1_label("published_single", "pdm") is None
+def test_table_one_base_rows_are_the_generator_the_evaluator_and_fine_tune_start_from(tmp_path):
+    def rows(config):
+        return table1_rows([{"label": r.label, "table1": r.table1} for r in planner_runs(config)])
+
+    tuned = {"finetuned_single": "finetuned_single", "finetuned_multi": "finetuned_multi"}
+    published = rows(DemoConfig())
+    assert published == {
+        "base_single": "published_single",
+        "base_multi_pdm": "published_multi",
+        "base_multi_learned": "published_multi_learned",
+        **tuned,
+        "pdm_closed": "pdm_closed",
+        "idm": "idm",
+        "constant_velocity": "constant_velocity",
+        "log_replay": "log_replay",
+    }
+    trained = rows(DemoConfig(pref_model="trained"))
+    assert [trained[k] for k in ("base_single", "base_multi_pdm", "base_multi_learned")] == [
+        "gendrive_single",
+        "gendrive_multi",
+        "gendrive_multi_learned",
+    ]
+    assert "base_multi_pdm" not in rows(DemoConfig(select="medoid"))  # Table I's multiple row chooses by PDM
+    assert "published_single" not in rows(DemoConfig(pretrained="", pref_model="trained")).values()
+    with pytest.raises(ValueError, match="published checkpoint"):
+        DemoConfig(pretrained="")
+    with pytest.raises(ValueError, match="pref_model"):
+        DemoConfig(pref_model="other")
+
+    # from the published checkpoint, the preference and fine-tuning stages do not read the demo's training: a
+    # changed training recipe redoes none of them; from the demo's model they all follow it
+    paths = DemoPaths(tmp_path)
+    second_half = ("prefs-generate", "reward", "ddpo", "eval-finetuned_single")
+    for model, follows in (("published", False), ("trained", True)):
+        keys = []
+        for steps in (100, 200):
+            runner = StageRunner(tmp_path, console=Console(quiet=True))
+            stages = build_stages(DemoConfig(pref_model=model, train_steps=steps), paths)
+            keys.append({stage.name: runner.key(stage) for stage, _ in runner.plan(stages)})
+        assert keys[0]["train"] != keys[1]["train"]
+        assert all((keys[0][name] != keys[1][name]) == follows for name in second_half)
 
 
 def test_an_unknown_judge_or_judge_option_stops_the_demo_before_any_stage(tmp_path):
@@ -267,13 +312,13 @@ def test_vlm_judge_options_pass_through_and_its_answers_are_cached_outside_the_j
 def test_with_no_decided_pair_the_evaluator_and_what_needs_it_are_skipped_and_the_demo_finishes(demo_runs):
     _, runs = demo_runs
     stages = {t["stage"]: t for t in runs["dropped"]["timings"]["stages"]}
-    needs_evaluator = ["eval-gendrive_multi_learned", "ddpo", "eval-finetuned_single", "eval-finetuned_multi"]
+    needs_evaluator = ["eval-published_multi_learned", "ddpo", "eval-finetuned_single", "eval-finetuned_multi"]
     assert stages["reward"]["skipped"] and "no scene evaluator" in stages["reward"]["detail"]
     assert "no labelled pairs" in stages["reward"]["detail"]
     assert all(stages[name]["skipped"] and "it reads " in stages[name]["detail"] for name in needs_evaluator)
     assert not any(stages[name]["skipped"] for name in ("prefs-pairs", "prefs-judge", "eval-gendrive_multi"))
     report = runs["dropped"]["report"]
-    for label in ("gendrive_multi_learned", "finetuned_single", "finetuned_multi"):
+    for label in NEW_ROWS:
         assert f"<tr><td>{label}</td>" not in report
     for label in ("gendrive_single", "gendrive_multi", "pdm_closed"):
         table_row(report, label)

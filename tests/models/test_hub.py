@@ -10,7 +10,7 @@ from gendrive.data import ReadError
 from gendrive.models import hub
 from gendrive.models.config import ModelConfig
 from gendrive.models.generator import GenDrive
-from gendrive.planning.gendrive_planner import resolve_checkpoint
+from gendrive.train.checkpoint import resolve_checkpoint
 
 TINY = dataclasses.replace(ModelConfig.small(), d_model=32, num_heads=2, encoder_layers=1, decoder_layers=1, knn=12)
 

@@ -17,10 +17,11 @@ from gendrive.models.config import ModelConfig
 from gendrive.models.generator import GenDrive
 from gendrive.planning import available_planners, get_planner, planner_factory
 from gendrive.planning.ego_plans import check_plan_start, ego_plans_to_trajectories
-from gendrive.planning.gendrive_planner import GenDrivePlanner, plan_generator, resolve_checkpoint
+from gendrive.planning.gendrive_planner import GenDrivePlanner, plan_generator
 from gendrive.planning.plan_selection import MedoidSelector, make_selector
 from gendrive.sim.simulator import SimulationConfig, Simulator
 from gendrive.testing import AgentSpec, make_scenario, straight_road
+from gendrive.train.checkpoint import resolve_checkpoint
 
 from .helpers import planner_input
 

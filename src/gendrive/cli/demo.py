@@ -44,6 +44,11 @@ def demo_command(
     pretrained: str = typer.Option(
         _D.pretrained, "--pretrained", help="Published checkpoint evaluated next to the demo's model ('' for none)."
     ),
+    pref_model: str = typer.Option(
+        _D.pref_model,
+        "--pref-model",
+        help="Generator the preference, evaluator and DDPO stages start from: published (--pretrained) or trained.",
+    ),
     anchors: int = typer.Option(_D.anchors, "--anchors", min=2, help="K-means anchors = samples per preference scene."),
     pref_split: str = typer.Option(_D.pref_split, "--pref-split", help="Cache split of the preference scenes."),
     pref_scenes: int = typer.Option(_D.pref_scenes, "--pref-scenes", min=1, help="Preference scenes generated."),
@@ -63,6 +68,10 @@ def demo_command(
     ddpo_samples_per_context: int = typer.Option(
         _D.ddpo_samples_per_context, "--ddpo-samples-per-context", min=2, help="DDPO scenes per context."
     ),
+    ddpo_lr: float = typer.Option(_D.ddpo_lr, "--ddpo-lr", min=0.0, help="DDPO learning rate (the paper 1e-5)."),
+    ddpo_alpha: float = typer.Option(
+        _D.ddpo_alpha, "--ddpo-alpha", min=0.0, help="DDPO regulariser weight, alpha of Eq. (5) (the paper 10)."
+    ),
     ddpo_reward: str = typer.Option(
         _D.ddpo_reward, "--reward", help="DDPO reward: learned (the demo's evaluator), pdm, rules or a reward run."
     ),
@@ -75,8 +84,9 @@ def demo_command(
 ) -> None:
     """Run Gen-Drive end to end on a fresh machine: synthesise SUMO towns, cache samples, train the small model,
     evaluate it closed loop at 1 Hz on held-out towns next to PDM-Closed, IDM, constant velocity and log replay,
-    then train the scene evaluator on judged pairs of guided scenes ("Multiple + Learned") and fine-tune the model
-    with DDPO ("fine-tuned single" and "Multiple"), score the baselines and Gen-Drive single again with reactive
+    then, from the published checkpoint (--pref-model trained: from the demo's model), train the scene evaluator
+    on judged pairs of guided scenes ("Multiple + Learned") and fine-tune the generator with DDPO ("fine-tuned
+    single" and "Multiple"), score the baselines and Gen-Drive single again with reactive
     IDM agents (CLS-R; --no-reactive skips it), and write OUT/report.html (score table with CLS-NR and CLS-R
     columns, Table I layout, training curves, BEV cases, judged pairs, config, stage timings; also
     OUT/scores.json and OUT/timings.json).
@@ -98,7 +108,9 @@ def demo_command(
 
         gendrive demo --out runs/demo-paper --ema 0
 
-        gendrive demo --out runs/demo --pretrained ""
+        gendrive demo --out runs/demo --pref-model trained --pretrained ""
+
+        gendrive demo --out runs/demo-paper-ddpo --ddpo-lr 1e-5 --ddpo-alpha 10
     """
     from gendrive.demo.pipeline import DemoError, run_demo
 
@@ -120,6 +132,7 @@ def demo_command(
         threads=threads,
         cases=cases,
         pretrained=pretrained,
+        pref_model=pref_model,
         anchors=anchors,
         pref_split=pref_split,
         pref_scenes=pref_scenes,
@@ -133,6 +146,8 @@ def demo_command(
         ddpo_steps=ddpo_steps,
         ddpo_scenes=ddpo_scenes,
         ddpo_samples_per_context=ddpo_samples_per_context,
+        ddpo_lr=ddpo_lr,
+        ddpo_alpha=ddpo_alpha,
         ddpo_reward=ddpo_reward,
         reactive=reactive,
         force=force,

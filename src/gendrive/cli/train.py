@@ -191,10 +191,11 @@ def ddpo(
     if eval_every and eval_data is None:
         raise typer.BadParameter("--eval-every needs --eval-data", param_hint="--eval-data")
     from gendrive.features.dataset import CachedSamples
-    from gendrive.planning.gendrive_planner import pick_device, resolve_checkpoint
+    from gendrive.planning.gendrive_planner import pick_device
     from gendrive.prefs import rules_reward
     from gendrive.sim.checkpoint_eval import ClosedLoopValidator, check_disjoint
     from gendrive.sim.rewards import RewardContext, reward_from_name
+    from gendrive.train.checkpoint import resolve_checkpoint
     from gendrive.train.ddpo import train_ddpo
 
     try:
@@ -412,7 +413,7 @@ def export(
 
     from gendrive.data import ReadError
     from gendrive.models.hub import export_pretrained
-    from gendrive.planning.gendrive_planner import resolve_checkpoint
+    from gendrive.train.checkpoint import resolve_checkpoint
 
     try:
         source = resolve_checkpoint(checkpoint)

@@ -9,12 +9,14 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from gendrive.models.hub import DEFAULT_PRETRAINED
+from gendrive.models.hub import DEFAULT_PRETRAINED, PREFIX
 
 #: the held-out evaluation towns are synthesised from seed + this offset (their SUMO runs draw other towns)
 EVAL_SEED_OFFSET = 10_000
 #: `DemoConfig.ddpo_reward` naming the scene evaluator the demo trains
 LEARNED_REWARD = "learned"
+#: values of `DemoConfig.pref_model`: the published checkpoint `DemoConfig.pretrained`, or the model the demo trains
+PREF_MODELS = ("published", "trained")
 
 
 @dataclass(frozen=True)
@@ -56,6 +58,10 @@ class DemoConfig:
         cases: BEV pictures of this many best and this many worst Gen-Drive scenarios.
         pretrained: a published checkpoint (`gendrive.models.hub`, `--checkpoint pretrained:NAME`) evaluated next
             to the model the demo trains, single and multiple, on the same held-out scenarios; "" leaves it out.
+        pref_model: the generator the preference, scene-evaluator and fine-tuning stages start from: `published`
+            (the default: the checkpoint `pretrained`, which drives better than a model trained for minutes, so
+            its guided scenes, its "Multiple + Learned" row and its fine-tune are worth comparing; issue 12) or
+            `trained` (the model the demo trains). Its rows are the base rows of the Table I layout.
         anchors: K-means anchor goals over the ego end states of the cache's train split, = the guided samples
             per preference scene (the paper's 32; `gendrive prefs generate --clusters`).
         pref_split: the cache split the preference scenes come from (`val`: scenes of the training towns the
@@ -76,7 +82,12 @@ class DemoConfig:
         ddpo_scenes: m, scenes generated per DDPO step (the paper's 32).
         ddpo_samples_per_context: scenes per context of a DDPO step (m / this contexts per step).
         ddpo_inner: I, policy updates per DDPO step (the paper's 5).
-        ddpo_lr: the DDPO learning rate (the paper's 1e-5).
+        ddpo_lr: the DDPO learning rate. 1e-4, ten times the paper's 1e-5: at 1e-5, 30 demo steps left the model
+            where it was (approximate KL 3e-7, clip fraction 0); fine-tuning `sumo-small-v2-avg20k` at 1e-4 gave
+            the published `sumo-small-v4` (README, "Fine-tuning the published checkpoint").
+        ddpo_alpha: α of Eq. (5), the weight of the regulariser to the logged futures. 0.3, not the paper's 10:
+            with 1e-4 and the learned reward, α 0.3 beat α 1 (+0.034, p = 0.021) and 0.1 (+0.068) on sumo-300, and
+            was the only one of the three above the zero-reward control (+0.039, p = 0.027).
         ddpo_reward: `learned` (the demo's scene evaluator, the paper's reward), `pdm`, `rules`, or an evaluator
             run (`gendrive train ddpo --reward`).
         reactive: also evaluate the baselines and Gen-Drive single (the demo's model and the published one) with
@@ -108,6 +119,7 @@ class DemoConfig:
     threads: int = 1
     cases: int = 2
     pretrained: str = DEFAULT_PRETRAINED
+    pref_model: str = "published"
     anchors: int = 32
     pref_split: str = "val"
     pref_scenes: int = 48
@@ -124,7 +136,8 @@ class DemoConfig:
     ddpo_scenes: int = 32
     ddpo_samples_per_context: int = 4
     ddpo_inner: int = 5
-    ddpo_lr: float = 1e-5
+    ddpo_lr: float = 1e-4
+    ddpo_alpha: float = 0.3
     ddpo_reward: str = LEARNED_REWARD
     reactive: bool = True
     force: bool = False
@@ -139,6 +152,13 @@ class DemoConfig:
             raise ValueError(f"samples is the multiple-sample row's S and must be >= 2, got {self.samples}")
         if self.anchors < 2:
             raise ValueError(f"anchors are the samples per preference scene and must be >= 2, got {self.anchors}")
+        if self.pref_model not in PREF_MODELS:
+            raise ValueError(f"pref_model must be one of {', '.join(PREF_MODELS)}, got {self.pref_model!r}")
+        if self.pref_model == "published" and not self.pretrained:
+            raise ValueError(
+                "the preference and fine-tuning stages start from the published checkpoint (pref_model published), "
+                "but none is given (pretrained ''): name one, or start them from the demo's model (trained)"
+            )
         if self.ddpo_samples_per_context < 2 or self.ddpo_scenes % self.ddpo_samples_per_context:
             raise ValueError(
                 f"ddpo_scenes {self.ddpo_scenes} must be a multiple of ddpo_samples_per_context "
@@ -148,6 +168,27 @@ class DemoConfig:
     @property
     def eval_seed(self) -> int:
         return self.seed + EVAL_SEED_OFFSET
+
+    @property
+    def published(self) -> str | None:
+        """The published checkpoint as `--checkpoint` names it (`pretrained:NAME`), None without one."""
+        return f"{PREFIX}{self.pretrained}" if self.pretrained else None
+
+    def pref_generator(self, paths: DemoPaths) -> str:
+        """The generator of the preference, evaluator and fine-tuning stages (`pref_model`): `pretrained:NAME` or
+        the demo's training run."""
+        return self.published if self.pref_model == "published" else str(paths.run)
+
+    @property
+    def pref_stage_inputs(self) -> tuple[str, ...]:
+        """The stage those stages read for their generator: `train` for the demo's model, none for a published one."""
+        return ("train",) if self.pref_model == "trained" else ()
+
+    @property
+    def pref_model_setting(self) -> dict[str, str]:
+        """Those stages' setting naming the published generator they start from (none for the demo's model, which
+        their `train` input stands for): another checkpoint redoes them."""
+        return {"model": self.pretrained} if self.pref_model == "published" else {}
 
     def to_dict(self) -> dict:
         return asdict(self)

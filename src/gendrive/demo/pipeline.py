@@ -52,7 +52,6 @@ from gendrive.demo.report import planner_results, write_demo_report
 from gendrive.demo.stages import DemoError, ProgressFn, Stage, StageRunner, StageTiming
 from gendrive.features.cache import CacheOptions, build_cache
 from gendrive.features.spec import SMALL
-from gendrive.models.hub import PREFIX
 from gendrive.planning.gendrive_planner import GenDrivePlanner
 from gendrive.report.html import (
     REACTIVE_COLUMNS,
@@ -63,6 +62,7 @@ from gendrive.report.html import (
 )
 from gendrive.sim.evaluate import EvalConfig, evaluate
 from gendrive.sim.metrics import AGGREGATIONS, CLS_METRICS
+from gendrive.sim.table1 import BASE_SINGLE
 from gendrive.train.args import TrainArgs
 from gendrive.train.base import train
 
@@ -83,6 +83,7 @@ class PlannerRun:
         select: the plan selection rule of a multiple-sample row ("": `DemoConfig.select`; `learned`: the scene
             evaluator the demo trained).
         agents: how the other agents move (`EvalConfig.agents`): `log` (CLS-NR) or `idm` (reactive, CLS-R).
+        table1: the row of the paper's Table I it stands for (`gendrive.sim.table1.PAPER`'s labels), None for none.
     """
 
     label: str
@@ -94,10 +95,11 @@ class PlannerRun:
     finetuned: bool = False
     select: str = ""
     agents: str = "log"
+    table1: str | None = None
 
     def inputs(self) -> tuple[str, ...]:
-        """The stages its evaluation reads."""
-        own = () if self.checkpoint or not self.learned else ("train",)
+        """The stages its evaluation reads (a fine-tune's model is the `ddpo` stage's, which reads its base)."""
+        own = ("train",) if self.learned and not self.checkpoint and not self.finetuned else ()
         return (
             "synth-eval",
             *own,
@@ -111,12 +113,25 @@ class PlannerRun:
 
 
 def planner_runs(config: DemoConfig) -> tuple[PlannerRun, ...]:
-    """The evaluated planners: the baselines, the model the demo trains, and the published checkpoint."""
+    """The evaluated planners: the baselines, the model the demo trains, the published checkpoint, and the rows of
+    the evaluator and the fine-tune of `DemoConfig.pref_model`'s generator, each with its Table I row."""
     baselines = (
-        PlannerRun("log_replay", "log_replay", "the expert: replays the logged ego future (an oracle, reads the log)"),
-        PlannerRun("constant_velocity", "constant_velocity", "straight on at the current speed and heading"),
-        PlannerRun("idm", "idm", "nuPlan's IDM planner along the route centreline"),
-        PlannerRun("pdm_closed", "pdm_closed", "PDM-Closed (tuplan_garage): 15 IDM proposals, PDM score"),
+        PlannerRun(
+            "log_replay",
+            "log_replay",
+            "the expert: replays the logged ego future (an oracle, reads the log)",
+            table1="log_replay",
+        ),
+        PlannerRun(
+            "constant_velocity",
+            "constant_velocity",
+            "straight on at the current speed and heading",
+            table1="constant_velocity",
+        ),
+        PlannerRun("idm", "idm", "nuPlan's IDM planner along the route centreline", table1="idm"),
+        PlannerRun(
+            "pdm_closed", "pdm_closed", "PDM-Closed (tuplan_garage): 15 IDM proposals, PDM score", table1="pdm_closed"
+        ),
     )
     multiple = (
         f"{config.samples} scenes generated per plan from one encoding, the ego plan chosen by the "
@@ -127,32 +142,66 @@ def planner_runs(config: DemoConfig) -> tuple[PlannerRun, ...]:
         f"{config.samples} scenes generated per plan, the ego plan chosen by the scene evaluator trained here on "
         f"{config.judge}-judged pairs (the paper's 'Multiple + Learned')"
     )
-    own = "Gen-Drive, the small model trained here"
-    tuned = f"{own}, DDPO fine-tuned for {config.ddpo_steps} steps with the {config.ddpo_reward} reward"
     S = config.samples
-    learned = [
-        PlannerRun("gendrive_single", "gendrive", f"{own}, {single}", learned=True),
-        PlannerRun("gendrive_multi", "gendrive", f"{own}, {multiple}", learned=True, samples=S),
-        PlannerRun("gendrive_multi_learned", "gendrive", f"{own}, {by_evaluator}", True, samples=S, select="learned"),
-        PlannerRun("finetuned_single", "gendrive", f"{tuned}, {single}", learned=True, finetuned=True),
-        PlannerRun(
-            "finetuned_multi", "gendrive", f"{tuned}, {by_evaluator}", True, samples=S, finetuned=True, select="learned"
-        ),
-    ]
-    if config.pretrained:
-        name = f"{PREFIX}{config.pretrained}"
-        published = f"Gen-Drive, the published checkpoint {name} (gendrive.models.hub)"
+    base_multi = "base_multi_pdm" if config.select == "pdm" else None  # Table I's multiple row chooses by PDM
+    models = {"trained": ("gendrive", "Gen-Drive, the small model trained here", None)}
+    if config.published:
+        name = config.published
+        models["published"] = ("published", f"Gen-Drive, the published checkpoint {name} (gendrive.models.hub)", name)
+    learned: list[PlannerRun] = []
+    for model, (prefix, who, checkpoint) in models.items():
+        base = model == config.pref_model  # the rows of Table I's base generator
         learned += [
-            PlannerRun("published_single", "gendrive", f"{published}, {single}", learned=True, checkpoint=name),
             PlannerRun(
-                "published_multi",
+                f"{prefix}_single",
                 "gendrive",
-                f"{published}, {multiple}",
+                f"{who}, {single}",
                 learned=True,
-                checkpoint=name,
-                samples=config.samples,
+                checkpoint=checkpoint,
+                table1=BASE_SINGLE if base else None,
+            ),
+            PlannerRun(
+                f"{prefix}_multi",
+                "gendrive",
+                f"{who}, {multiple}",
+                learned=True,
+                checkpoint=checkpoint,
+                samples=S,
+                table1=base_multi if base else None,
             ),
         ]
+    prefix, who, checkpoint = models[config.pref_model]
+    tuned = f"{who}, DDPO fine-tuned here for {config.ddpo_steps} steps with the {config.ddpo_reward} reward"
+    learned += [
+        PlannerRun(
+            f"{prefix}_multi_learned",
+            "gendrive",
+            f"{who}, {by_evaluator}",
+            learned=True,
+            checkpoint=checkpoint,
+            samples=S,
+            select="learned",
+            table1="base_multi_learned",
+        ),
+        PlannerRun(
+            "finetuned_single",
+            "gendrive",
+            f"{tuned}, {single}",
+            learned=True,
+            finetuned=True,
+            table1="finetuned_single",
+        ),
+        PlannerRun(
+            "finetuned_multi",
+            "gendrive",
+            f"{tuned}, {by_evaluator}",
+            learned=True,
+            samples=S,
+            finetuned=True,
+            select="learned",
+            table1="finetuned_multi",
+        ),
+    ]
     return (*baselines, *learned)
 
 
@@ -422,6 +471,7 @@ def run_demo(config: DemoConfig, command: str = "gendrive demo", console: Consol
             "label": r.label,
             "description": r.description,
             "reactive": reactive[r.label].label if r.label in reactive else None,
+            "table1": r.table1,
         }
         for r in planner_runs(config)
     ]

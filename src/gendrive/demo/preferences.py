@@ -1,6 +1,7 @@
 """The demo's scene-evaluator stages (§III-B, §III-D): anchors, guided scenes, pairs, judge, pictures, evaluator.
 
-After the model is trained (`gendrive.demo.pipeline`), in the order of `gendrive prefs` and `gendrive train reward`,
+From the published checkpoint (`DemoConfig.pref_model`, the default) or the model the demo trained
+(`gendrive.demo.pipeline`), in the order of `gendrive prefs` and `gendrive train reward`,
 each a library call:
 
 1. `anchors`: K-means over the ego's end states of the cache's train split (`gendrive.prefs.anchors`);
@@ -97,7 +98,7 @@ def reward_args(paths: DemoPaths, config: DemoConfig) -> RewardArgs:
     return RewardArgs(
         pairs=str(paths.pref_judged),
         judge=config.judge,
-        generator=str(paths.run),
+        generator=config.pref_generator(paths),
         out=str(paths.reward),
         config="small",
         seed=config.seed,
@@ -125,7 +126,7 @@ def generate_config(paths: DemoPaths, config: DemoConfig) -> GenerateConfig:
     """The `gendrive prefs generate` settings of the demo's preference scenes."""
     guidance = GuidanceConfig(config.guidance_scale, config.guidance_iterations)
     return GenerateConfig(
-        str(paths.cache), config.pref_split, str(paths.run), guidance, config.seed, config.pref_scenes
+        str(paths.cache), config.pref_split, config.pref_generator(paths), guidance, config.seed, config.pref_scenes
     )
 
 
@@ -254,7 +255,8 @@ def _reward(paths: DemoPaths, config: DemoConfig) -> Callable[[ProgressFn], str]
 
 
 def evaluator_stages(config: DemoConfig, paths: DemoPaths) -> list[Stage]:
-    """The stages of the module docstring, in order (they read the `cache` and `train` stages)."""
+    """The stages of the module docstring, in order (they read the `cache` stage, and `train` when they start
+    from the demo's model: `DemoConfig.pref_model`)."""
     generate = generate_config(paths, config)
     return [
         Stage(
@@ -270,9 +272,9 @@ def evaluator_stages(config: DemoConfig, paths: DemoPaths) -> list[Stage]:
             f"generate {config.pref_scenes} preference scenes ({config.pref_split} split) x {config.anchors} "
             "samples, each guided to its anchor",
             _generate(paths, config),
-            {k: v for k, v in asdict(generate).items() if k not in ("cache", "checkpoint")},
+            {k: v for k, v in asdict(generate).items() if k not in ("cache", "checkpoint")} | config.pref_model_setting,
             (paths.pref_scenes,),
-            ("anchors", "train"),
+            ("anchors", *config.pref_stage_inputs),
         ),
         Stage(
             "prefs-pairs",
@@ -302,9 +304,10 @@ def evaluator_stages(config: DemoConfig, paths: DemoPaths) -> list[Stage]:
             "reward",
             f"train the scene evaluator for {config.reward_steps} steps on the {config.judge}-judged pairs",
             _reward(paths, config),
-            {k: v for k, v in asdict(reward_args(paths, config)).items() if k not in ("pairs", "generator", "out")},
+            {k: v for k, v in asdict(reward_args(paths, config)).items() if k not in ("pairs", "generator", "out")}
+            | config.pref_model_setting,
             (paths.reward,),
-            ("prefs-judge", "train"),
+            ("prefs-judge", *config.pref_stage_inputs),
             own_progress=True,
         ),
     ]

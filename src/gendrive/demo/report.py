@@ -18,11 +18,12 @@ from gendrive.data import read_scenarios
 from gendrive.demo.config import DemoPaths
 from gendrive.demo.finetune import PAPER_DDPO_STEPS
 from gendrive.demo.preferences import VIEWS_FILE
-from gendrive.demo.table1 import paper_figures, table1_tables
+from gendrive.demo.table1 import TABLE1_NAMES, table1_rows, table1_tables
 from gendrive.report.cases import CaseRecord, render_case
 from gendrive.report.curves import read_metrics, training_curves
 from gendrive.report.html import Figure64, PlannerResult, ReportInputs, figure_png, write_report
 from gendrive.sim.compare import summary_aggregation
+from gendrive.sim.table1 import PAPER
 
 #: the DDPO step time measured by `benchmarks/ddpo_step.py` (in a source checkout), for the paper's schedule
 DDPO_BENCHMARK = Path(__file__).resolve().parents[3] / "benchmarks" / "results" / "ddpo_step.json"
@@ -63,31 +64,27 @@ def score_record(results: list[PlannerResult]) -> dict[str, Any]:
     return {"rows": rows}
 
 
-def comparison_notes(summaries: dict[str, dict[str, Any]]) -> list[str]:
-    """Plain sentences comparing Gen-Drive with PDM-Closed here and in the paper."""
+def comparison_notes(summaries: dict[str, dict[str, Any]], planners: list[dict[str, Any]]) -> list[str]:
+    """Plain sentences comparing the Gen-Drive rows of Table I with PDM-Closed here and in the paper."""
     notes = []
+    rows = table1_rows(planners)
     pdm = summaries.get("pdm_closed")
-    rows = (
-        ("gendrive_single", "single"),
-        ("gendrive_multi", "Multiple + PDM"),
-        ("gendrive_multi_learned", "Multiple + Learned"),
-        ("finetuned_single", "fine-tuned, single"),
-        ("finetuned_multi", "fine-tuned, Multiple + Learned"),
-    )
-    for label, name in rows:
-        ours, paper = summaries.get(label), paper_figures(label)
-        if not ours or ours.get("score") is None or not pdm or pdm.get("score") is None or paper is None:
+    for row, label in rows.items():
+        ours, paper = summaries.get(label), PAPER.get(row)
+        if not row.startswith(("base_", "finetuned_")) or not ours or ours.get("score") is None:
+            continue
+        if not pdm or pdm.get("score") is None or paper is None:
             continue
         verdict = "below" if ours["score"] < pdm["score"] else "at or above"
         notes.append(
-            f"Gen-Drive ({name}) scores {ours['score']:.3f}, {verdict} PDM-Closed's {pdm['score']:.3f} on these "
-            f"{ours['scenarios_scored']} held-out scenarios; in the paper (nuPlan Val14, a model trained on 450k "
-            f"segments) it scored {paper[0]:.3f} against {paper_figures('pdm_closed')[0]:.3f}."
+            f"{TABLE1_NAMES[row]} ({label}) scores {ours['score']:.3f}, {verdict} PDM-Closed's {pdm['score']:.3f} on "
+            f"these {ours['scenarios_scored']} held-out scenarios; in the paper (nuPlan Val14, a model trained on "
+            f"450k segments) it scored {paper[0]:.3f} against {PAPER['pdm_closed'][0]:.3f}."
         )
     if notes:
         notes.append(
-            "The small model here is trained for minutes on a few hundred synthetic scenes on a CPU: the point of "
-            "the demo is the whole pipeline running end to end, not the paper's numbers."
+            "The small models here are trained on synthetic scenes on a CPU (the demo's own for minutes): the point "
+            "of the demo is the whole pipeline running end to end, not the paper's numbers."
         )
     return notes
 
@@ -214,7 +211,7 @@ def write_demo_report(out: str | Path) -> Path:
     figures += [("Good and bad cases", f) for f in case_figures(paths)]
     figures += [("Judged pairs", f) for f in pair_figures(paths)]
     timings = _json(paths.timings) or {}
-    select = config.get("demo", {}).get("select", "pdm")
+    rows = config.get("planners", [])
     inputs = ReportInputs(
         title="Gen-Drive demo: synthetic SUMO towns, small model, closed-loop evaluation",
         command=config.get("command", "gendrive demo"),
@@ -228,7 +225,7 @@ def write_demo_report(out: str | Path) -> Path:
             "load_average_end": timings.get("load_average_end"),
             "seconds_wall": timings.get("seconds_wall"),
         },
-        notes=comparison_notes(summaries) + evaluator_notes(paths),
-        tables=table1_tables(paths, [row["label"] for row in config.get("planners", [])], select),
+        notes=comparison_notes(summaries, rows) + evaluator_notes(paths),
+        tables=table1_tables(paths, rows),
     )
     return write_report(inputs, paths.report)

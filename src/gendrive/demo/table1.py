@@ -1,7 +1,7 @@
 """The demo's Gen-Drive rows in the layout of the paper's Table I (`gendrive.sim.table1`, `gendrive.report.table1`).
 
-The demo evaluates on its own held-out towns, not on a built benchmark, so it does not call `run_table1`; it maps
-its rows to Table I's (`TABLE1_ROWS`) and builds the same entries from its `eval/<label>/` folders
+The demo evaluates on its own held-out towns, not on a built benchmark, so it does not call `run_table1`; its rows
+name their Table I row in `config.json` (`table1_rows`) and it builds the same entries from its `eval/<label>/` folders
 (`row_figures`: intervals, spread over scenarios), the paired comparison of each Gen-Drive row with the base single
 (`compare_runs`) and the paper's orderings checked on its scores (`check_orderings`), for the report's tables
 (`intervals_table`, `comparisons_table`, `orderings_table`). Only saved results are read.
@@ -19,45 +19,41 @@ from gendrive.sim.compare import compare_runs
 from gendrive.sim.results import FIGURES
 from gendrive.sim.table1 import BASE_SINGLE, PAPER, check_orderings, row_figures
 
-#: demo row label -> (Table I row label, the paper's name of the row)
-TABLE1_ROWS = {
-    "gendrive_single": (BASE_SINGLE, "Gen-Drive (Single)"),
-    "gendrive_multi": ("base_multi_pdm", "Gen-Drive (Multiple + PDM)"),
-    "gendrive_multi_learned": ("base_multi_learned", "Gen-Drive (Multiple + Learned)"),
-    "finetuned_single": ("finetuned_single", "Gen-Drive (Fine-tuned, Single)"),
-    "finetuned_multi": ("finetuned_multi", "Gen-Drive (Fine-tuned, Multiple)"),
-    "pdm_closed": ("pdm_closed", "PDM-Closed"),
-    "idm": ("idm", "IDM"),
-    "constant_velocity": ("constant_velocity", "Constant velocity"),
-    "log_replay": ("log_replay", "Log replay"),
+#: Table I row label -> the paper's name of the row
+TABLE1_NAMES = {
+    BASE_SINGLE: "Gen-Drive (Single)",
+    "base_multi_pdm": "Gen-Drive (Multiple + PDM)",
+    "base_multi_learned": "Gen-Drive (Multiple + Learned)",
+    "finetuned_single": "Gen-Drive (Fine-tuned, Single)",
+    "finetuned_multi": "Gen-Drive (Fine-tuned, Multiple)",
+    "pdm_closed": "PDM-Closed",
+    "idm": "IDM",
+    "constant_velocity": "Constant velocity",
+    "log_replay": "Log replay",
 }
 
 
-def table1_label(label: str, select: str) -> str | None:
-    """The Table I row of a demo row (None: none; the multiple row is "Multiple + PDM" only with `select=pdm`)."""
-    if label == "gendrive_multi" and select != "pdm":
-        return None
-    return TABLE1_ROWS[label][0] if label in TABLE1_ROWS else None
+def table1_rows(planners: list[dict[str, Any]]) -> dict[str, str]:
+    """Table I row label -> demo row label, in Table I's order, from `config.json`'s planner rows (`table1`, set
+    by `gendrive.demo.pipeline.planner_runs`: the base rows are those of the generator the evaluator and the
+    fine-tune start from)."""
+    by_row = {p["table1"]: p["label"] for p in planners if p.get("table1")}
+    return {row: by_row[row] for row in TABLE1_NAMES if row in by_row}
 
 
-def paper_figures(label: str) -> tuple[float, float, float] | None:
-    """The paper's (score, collision, progress) of a demo row, None where Table I has none."""
-    return PAPER.get(TABLE1_ROWS[label][0]) if label in TABLE1_ROWS else None
-
-
-def table1_entries(paths: DemoPaths, labels: list[str], select: str) -> dict[str, dict[str, Any]]:
-    """Table I entries (as `table1.json`'s rows) of the demo rows among `labels` that finished, by Table I label,
-    in Table I's order; each Gen-Drive row but the base single with its paired comparison against the base single."""
+def table1_entries(paths: DemoPaths, planners: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Table I entries (as `table1.json`'s rows) of the demo rows that finished, by Table I label, in Table I's
+    order; each Gen-Drive row but the base single with its paired comparison against the base single."""
     entries: dict[str, dict[str, Any]] = {}
-    for label in (row for row in TABLE1_ROWS if row in labels):
-        row, folder = table1_label(label, select), paths.evaluation(label)
+    for row, label in table1_rows(planners).items():
+        folder = paths.evaluation(label)
         summary_file = folder / "summary.json"
-        if row is None or not summary_file.exists():
+        if not summary_file.exists():
             continue
         paper = PAPER.get(row)
         entries[row] = {
             "label": label,
-            "name": TABLE1_ROWS[label][1],
+            "name": TABLE1_NAMES[row],
             "status": "ran",
             "folder": str(folder),
             "paper": dict(zip(FIGURES, paper, strict=True)) if paper else None,
@@ -65,7 +61,7 @@ def table1_entries(paths: DemoPaths, labels: list[str], select: str) -> dict[str
         }
     base = entries.get(BASE_SINGLE)
     for row, entry in entries.items():
-        if base is None or row == BASE_SINGLE or not entry["label"].startswith(("gendrive", "finetuned")):
+        if base is None or row == BASE_SINGLE or not row.startswith(("base_", "finetuned_")):
             continue
         try:
             entry["vs_base_single"] = compare_runs(Path(base["folder"]), Path(entry["folder"])).to_dict()
@@ -74,9 +70,9 @@ def table1_entries(paths: DemoPaths, labels: list[str], select: str) -> dict[str
     return entries
 
 
-def table1_tables(paths: DemoPaths, labels: list[str], select: str) -> list[tuple[str, str]]:
-    """The report's Table I tables (heading, HTML) of the demo's rows; none when no Gen-Drive row finished."""
-    entries = table1_entries(paths, labels, select)
+def table1_tables(paths: DemoPaths, planners: list[dict[str, Any]]) -> list[tuple[str, str]]:
+    """The report's Table I tables (heading, HTML) of the demo's rows; none when the base single did not finish."""
+    entries = table1_entries(paths, planners)
     if BASE_SINGLE not in entries:
         return []
     rows = list(entries.values())

@@ -35,19 +35,17 @@ import numpy as np
 import torch
 
 from gendrive.control.trajectory import Trajectory
-from gendrive.data.errors import ReadError
 from gendrive.data.scenario import Scenario
 from gendrive.features.frames import heading_to_global, to_global
 from gendrive.features.spec import FutureFeature
 from gendrive.models.dynamics import state_from_history
 from gendrive.models.evaluator import check_generator, generator_config
-from gendrive.models.generator import WEIGHTS_FILE, GenDrive, Generation
-from gendrive.models.hub import is_pretrained, pretrained_path
+from gendrive.models.generator import GenDrive, Generation
 from gendrive.planning.base import MIN_PLAN_HORIZON_S, Planner, PlannerInput
 from gendrive.planning.ego_plans import check_plan_start, ego_plans_to_trajectories
 from gendrive.planning.observation_features import ObservationFeaturizer, ObservationSample
 from gendrive.planning.plan_selection import GeneratedScenes, PlanSelector, Selection, check_rule, make_selector
-from gendrive.train.checkpoint import latest_checkpoint
+from gendrive.train.checkpoint import resolve_checkpoint
 
 
 @dataclass(frozen=True)
@@ -111,24 +109,6 @@ class GenDrivePlan:
         """The chosen plan."""
         i, p = self.selection.index, self.plans
         return Trajectory(p.times, p.x[i], p.y[i], p.heading[i], p.speed[i])
-
-
-def resolve_checkpoint(path: str | Path) -> Path:
-    """The checkpoint directory of `path`: a published checkpoint for `pretrained:NAME` (`gendrive.models.hub`),
-    itself when it holds `model.safetensors`, else the newest checkpoint of the run directory `path`.
-
-    Raises:
-        ReadError: none of these.
-    """
-    if is_pretrained(path):
-        return pretrained_path(str(path))
-    path = Path(path)
-    if (path / WEIGHTS_FILE).is_file():
-        return path
-    latest = latest_checkpoint(path)
-    if latest is None:
-        raise ReadError(path, f"no {WEIGHTS_FILE} and no checkpoints/step-* inside: not a gendrive checkpoint or run")
-    return latest
 
 
 #: values of the planner's `noise` option

@@ -32,7 +32,7 @@ from gendrive.features.dataset import CachedSamples
 from gendrive.features.spec import FeatureConfig, FutureFeature
 from gendrive.models.config import ModelConfig
 from gendrive.models.generator import CONFIG_FILE, GenDrive
-from gendrive.planning.gendrive_planner import pick_device, plan_generator, resolve_checkpoint
+from gendrive.planning.gendrive_planner import pick_device, plan_generator
 from gendrive.prefs.anchors import FILE as ANCHORS_FILE
 from gendrive.prefs.anchors import Anchors
 from gendrive.prefs.guidance import guided_generate
@@ -40,6 +40,7 @@ from gendrive.prefs.jobs import error_text, run_tasks
 from gendrive.prefs.scenarios import scenario_payloads
 from gendrive.sim.bench import default_root, read_benchmark
 from gendrive.sim.bench.manifest import MANIFEST_FILE
+from gendrive.train.checkpoint import resolve_checkpoint
 from gendrive.train.preference_store import PreferenceStore, scene_arrays, write_scene_file
 
 

@@ -48,10 +48,10 @@ from gendrive.models.generator import Generation
 from gendrive.models.hub import is_pretrained
 from gendrive.planning.base import PlannerInput
 from gendrive.planning.ego_plans import check_plan_start, ego_plans_to_trajectories
-from gendrive.planning.gendrive_planner import resolve_checkpoint
 from gendrive.planning.pdm.config import PDMConfig
 from gendrive.planning.pdm.plan_scorer import PlanScorer
 from gendrive.sim.simulator import initial_ego_state
+from gendrive.train.checkpoint import resolve_checkpoint
 from gendrive.train.ddpo import SAMPLE_INDEX, RewardFn
 
 

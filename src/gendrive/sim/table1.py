@@ -32,7 +32,6 @@ from typing import Any
 import numpy as np
 
 from gendrive.models.hub import DEFAULT_PRETRAINED, PREFIX
-from gendrive.planning.gendrive_planner import resolve_checkpoint
 from gendrive.sim.bench import load_benchmark
 from gendrive.sim.checkpoint_eval import ClosedLoopValidator
 from gendrive.sim.compare import compare_runs
@@ -41,6 +40,7 @@ from gendrive.sim.metrics import CLS_METRICS
 from gendrive.sim.results import FIGURES, is_scored, read_rows
 from gendrive.sim.resume import evaluate_once
 from gendrive.sim.stats import BootstrapConfig
+from gendrive.train.checkpoint import resolve_checkpoint
 
 TABLE_FILE = "table1.json"
 BASE_SINGLE = "base_single"

@@ -24,7 +24,8 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from gendrive.data.errors import ReadError
-from gendrive.models.generator import GenDrive, save_weights
+from gendrive.models.generator import WEIGHTS_FILE, GenDrive, save_weights
+from gendrive.models.hub import is_pretrained, pretrained_path
 
 PREFIX = "step-"
 ONLINE_WEIGHTS = "online.safetensors"
@@ -140,3 +141,21 @@ def _unflatten_optimizer(tensors: dict[str, torch.Tensor], meta: dict) -> dict:
         for g in meta["param_groups"]
     ]
     return {"state": state, "param_groups": groups}
+
+
+def resolve_checkpoint(path: str | Path) -> Path:
+    """The checkpoint directory of `path`: a published checkpoint for `pretrained:NAME` (`gendrive.models.hub`),
+    itself when it holds `model.safetensors`, else the newest checkpoint of the run directory `path`.
+
+    Raises:
+        ReadError: none of these.
+    """
+    if is_pretrained(path):
+        return pretrained_path(str(path))
+    path = Path(path)
+    if (path / WEIGHTS_FILE).is_file():
+        return path
+    latest = latest_checkpoint(path)
+    if latest is None:
+        raise ReadError(path, f"no {WEIGHTS_FILE} and no checkpoints/step-* inside: not a gendrive checkpoint or run")
+    return latest
