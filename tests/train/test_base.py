@@ -1,4 +1,6 @@
+import dataclasses
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -44,6 +46,37 @@ def test_resuming_after_an_interruption_reproduces_an_uninterrupted_run(tiny_arg
         torch.testing.assert_close(a[name], b[name], rtol=1e-5, atol=1e-6, msg=name)
     losses = [json.loads(x) for x in (tmp_path / "resumed" / "metrics.jsonl").read_text().splitlines()]
     assert [r["step"] for r in losses if "losses/denoise_smooth_l1" in r] == [1, 2, 3, 4, 5, 6]
+
+
+def test_a_warm_start_begins_from_the_init_weights_and_config_with_a_fresh_schedule(tiny_args, tmp_path):
+    first = tiny_args(out=str(tmp_path / "first"), max_steps=3, ckpt_every=0, val_every=0, ema=0.9)
+    train(first)
+    init = list_checkpoints(first.out)[-1]
+    # lr 0: the weights cannot move, so the new run's are what it started from; --config is not used with --init
+    warm = tiny_args(
+        out=str(tmp_path / "warm"), init=first.out, config="paper", overrides=(), max_steps=1, lr=0.0, val_every=0
+    )
+    train(warm)
+    started, saved = load_file(init / "model.safetensors"), list_checkpoints(warm.out)[-1]
+    assert saved.name == "step-00000001"  # the schedule starts again at step 0
+    for name, value in load_file(saved / "model.safetensors").items():
+        torch.testing.assert_close(value, started[name], rtol=0, atol=0, msg=name)  # the average, not online
+    config = json.loads((saved / "config.json").read_text())
+    assert config["model"]["d_model"] == 32 and config["train"]["init"] == first.out
+    head = "denoiser.head.proj.weight"
+    assert not torch.equal(load_file(init / ONLINE_WEIGHTS)[head], started[head])  # the average was loaded
+
+    # a run with checkpoints of its own resumes from them, not from --init
+    train(dataclasses.replace(warm, max_steps=2, lr=1e-3))
+    assert list_checkpoints(warm.out)[-1].name == "step-00000002"
+
+    other = tmp_path / "other"
+    shutil.copytree(init, other)
+    saved_config = json.loads((other / "config.json").read_text())
+    saved_config["model"]["features"]["num_agents"] += 1
+    (other / "config.json").write_text(json.dumps(saved_config))
+    with pytest.raises(ValueError, match="other samples than the cache"):
+        train(tiny_args(out=str(tmp_path / "bad"), init=str(other), max_steps=1))
 
 
 def test_learning_rate_decays_by_0_95_every_1000_steps(tiny_args):

@@ -35,6 +35,11 @@ def base(
     overrides: list[str] = typer.Option(
         [], "--set", help="Override a model config field, key=value (repeatable; dotted keys for nested fields)."
     ),
+    init: str = typer.Option(
+        _D.init,
+        "--init",
+        help="Start from these weights (checkpoint, run or pretrained:NAME) and their model config; fresh optimizer.",
+    ),
     batch_size: int = typer.Option(_D.batch_size, "--batch-size", "-b", min=1, help="Samples per step per process."),
     epochs: float = typer.Option(_D.epochs, "--epochs", help="Passes over the train split."),
     max_steps: int = typer.Option(_D.max_steps, "--max-steps", min=0, help="Optimizer steps (overrides --epochs)."),
@@ -85,12 +90,15 @@ def base(
 
         gendrive train base --data cache/sumo10k --out runs/sumo-ema --config small --ema 0.999
 
+        gendrive train base --data cache/sumo10k --out runs/longer --init pretrained:sumo-small-v2-avg20k --lr 2e-4
+
         torchrun --nproc_per_node 8 -m gendrive train base --data cache/womd --out runs/paper --config paper
     """
     args = TrainArgs(
         data=str(data),
         out=str(out),
         config=config,
+        init=init,
         overrides=tuple(overrides),
         seed=seed,
         device=device,

@@ -16,6 +16,9 @@ class TrainArgs:
     """run directory: checkpoints, TensorBoard logs, metrics.jsonl; an existing run is resumed"""
     config: str = "small"
     """model preset: `small` or `paper` (the sample sizes always come from the cache)"""
+    init: str = ""
+    """start a new run from these weights (a checkpoint, a run's newest or `pretrained:NAME`) with their model
+    config (`config` is then not used), a fresh optimizer and the schedule from step 0 ("": random weights)"""
     overrides: tuple[str, ...] = ()
     """`key=value` overrides of the model config (`--set`), dotted keys for nested fields"""
     seed: int = 0

@@ -9,6 +9,10 @@ step). TensorBoard logs go to `OUT/tb`, every logged scalar also to `OUT/metrics
 Paper settings (§III-F): AdamW, lr 2e-4 decayed ×0.95 every 1k steps, batch 16 per GPU, 20 epochs. Weight decay
 0.01 comes from VBD (config/VBD.yaml); gradient clipping at norm 1 is ours (the paper does not say).
 
+With `--init CHECKPOINT` a new run starts from that checkpoint's weights (its model config, a fresh optimizer and
+schedule from step 0): a published model trained longer or on other data. A run that has checkpoints of its own
+resumes from them instead.
+
 With `--ema β` (not in the paper) the loop keeps an exponential moving average of the weights
 (`gendrive.train.weight_average`), which checkpoints hold as their model and which validation scores.
 
@@ -38,10 +42,19 @@ from torch.utils.data import DataLoader, Sampler
 from torch.utils.tensorboard import SummaryWriter
 
 from gendrive.features.dataset import BlockBatchSampler, CachedSamples
-from gendrive.models.config import ModelConfig, apply_overrides, config_to_dict
+from gendrive.features.spec import FeatureConfig
+from gendrive.models.config import ModelConfig, apply_overrides, config_differences, config_to_dict
+from gendrive.models.evaluator import generator_config
 from gendrive.models.generator import GenDrive, autocast_for
 from gendrive.train.args import TrainArgs
-from gendrive.train.checkpoint import checkpoint_dir, latest_checkpoint, load_checkpoint, save_checkpoint
+from gendrive.train.checkpoint import (
+    checkpoint_dir,
+    latest_checkpoint,
+    load_checkpoint,
+    load_model_weights,
+    resolve_checkpoint,
+    save_checkpoint,
+)
 from gendrive.train.perturbation import EgoPerturbation, perturb_ego
 from gendrive.train.scene_metrics import MetricSums, scene_metrics
 from gendrive.train.weight_average import average_decay, new_average, update_average
@@ -207,6 +220,22 @@ def _checkpoint_on_interrupt(checkpoint, world: int) -> Iterator[None]:
         raise
 
 
+def init_config(init: Path, features: FeatureConfig, data: str) -> ModelConfig:
+    """The model config of the `--init` checkpoint, which must read the cache's samples.
+
+    Raises:
+        ValueError: its feature config is not the cache's (naming the fields that differ).
+    """
+    config = generator_config(init)
+    differences = config_differences(config.features, features)
+    if differences:
+        raise ValueError(
+            f"--init {init}: the model reads other samples than the cache {data} holds ({'; '.join(differences)}); "
+            "cache the data with the model's feature config"
+        )
+    return config
+
+
 def train(args: TrainArgs) -> dict[str, float]:
     """Train (or resume) a base diffusion model; returns the final validation metrics (also in OUT/val.json)."""
     # ---------------- distributed set-up, device, seeding ----------------
@@ -231,14 +260,20 @@ def train(args: TrainArgs) -> dict[str, float]:
     total_steps = args.max_steps or max(1, math.ceil(args.epochs * steps_per_epoch))
 
     # ---------------- model and optimizer ----------------
-    model_config = dataclasses.replace(ModelConfig.preset(args.config), features=train_set.config)
+    resume_from = latest_checkpoint(out)
+    init = resolve_checkpoint(args.init) if args.init else None
+    if init is None:
+        model_config = dataclasses.replace(ModelConfig.preset(args.config), features=train_set.config)
+    else:
+        model_config = init_config(init, train_set.config, args.data)
     model_config = apply_overrides(model_config, args.overrides)
     model = GenDrive(model_config).to(device)
+    if init is not None and resume_from is None:
+        load_model_weights(init, model)
     optimizer = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
     average = new_average(model) if args.ema > 0 else None
     config = {"train": config_to_dict(args), "data": {"cache": str(Path(args.data).resolve()), "world_size": world}}
     step = 0
-    resume_from = latest_checkpoint(out)
     if resume_from is not None:
         step = load_checkpoint(resume_from, model, optimizer, average)["step"]
     ddp = DistributedDataParallel(model, device_ids=[process.local_rank] if use_cuda else None) if world > 1 else model

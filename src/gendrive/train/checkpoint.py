@@ -94,6 +94,19 @@ def latest_checkpoint(run: str | Path) -> Path | None:
     return found[-1] if found else None
 
 
+def load_model_weights(path: str | Path, model: torch.nn.Module) -> None:
+    """A checkpoint's model.safetensors (the weight average where its run kept one) into `model`.
+
+    Raises:
+        ReadError: no such file, or weights of another model.
+    """
+    file = Path(path) / WEIGHTS_FILE
+    try:
+        model.load_state_dict(load_file(file))
+    except (OSError, RuntimeError) as exc:
+        raise ReadError(file, f"cannot load the weights: {exc}") from exc
+
+
 def load_checkpoint(
     path: str | Path,
     model: GenDrive,
