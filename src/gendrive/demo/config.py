@@ -77,8 +77,10 @@ class DemoConfig:
             60 keeps the evaluator and fine-tuning stages within about 8 minutes there.
         reward_batch: pairs per evaluator step.
         pair_views: judged pairs pictured in the report.
-        ddpo_steps: DDPO fine-tuning steps of the demo's model (the paper's T = 1000; 3.1 s per step of m = 32
-            measured in the demo, so the paper's schedule would take about 0.9 h with this model).
+        ddpo_steps: DDPO fine-tuning steps (the paper's T = 1000). 100: from `sumo-small-v2` with the demo's
+            evaluator, 20 steps moved the held-out single score from 0.461 to 0.443 and 100 steps to 0.552 (50
+            scenarios, not significant alone; README, "The demo"); 1.8-2.6 s per step of m = 32 on the shared
+            2-core machine, so 100 steps cost 3-4 minutes and the paper's schedule would take 0.5-0.7 h.
         ddpo_scenes: m, scenes generated per DDPO step (the paper's 32).
         ddpo_samples_per_context: scenes per context of a DDPO step (m / this contexts per step).
         ddpo_inner: I, policy updates per DDPO step (the paper's 5).
@@ -132,7 +134,7 @@ class DemoConfig:
     reward_steps: int = 60
     reward_batch: int = 32
     pair_views: int = 4
-    ddpo_steps: int = 20
+    ddpo_steps: int = 100
     ddpo_scenes: int = 32
     ddpo_samples_per_context: int = 4
     ddpo_inner: int = 5

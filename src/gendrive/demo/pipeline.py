@@ -387,7 +387,12 @@ def build_stages(config: DemoConfig, paths: DemoPaths) -> list[Stage]:
             "train",
             f"train the small Gen-Drive model for {config.train_steps} steps (batch {config.batch_size})",
             _train(paths, config),
-            {k: v for k, v in asdict(train_args(paths, config)).items() if k not in ("data", "out", "progress")},
+            # the demo never warm-starts (`init`): left out, so its stage key is the one of runs made without it
+            {
+                k: v
+                for k, v in asdict(train_args(paths, config)).items()
+                if k not in ("data", "out", "progress", "init")
+            },
             (paths.run,),
             ("cache",),
             own_progress=True,
