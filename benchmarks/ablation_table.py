@@ -127,6 +127,9 @@ ABLATIONS = (
     ("ft_v4_multi_vs_base_single.json", "`sumo-small-v4` + 16 samples + evaluator v2 instead of its base single"),
     ("ft_v2reward_multi_vs_single.json", "fine-tuned (reward v2, alpha 1): 16 samples + evaluator v2 instead of one"),
     ("ft_v2reward_multi_vs_base_multi_learned_v2.json", "Multiple + evaluator v2: reward-v2 fine-tune, not its base"),
+    ("demo_ft100_sumo300.json", "the demo's fine-tune (100 DDPO steps from v2, its own evaluator) instead of v2"),
+    ("demo_zero100_sumo300.json", "the same 100 steps with zero reward (the regulariser alone) instead of v2"),
+    ("demo_ft100_vs_zero_sumo300.json", "the demo's 100 DDPO steps: its evaluator's reward instead of zero"),
 )
 
 
