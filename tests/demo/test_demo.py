@@ -273,6 +273,10 @@ def test_an_unknown_judge_or_judge_option_stops_the_demo_before_any_stage(tmp_pa
         result = CliRunner().invoke(app, ["demo", "--out", str(tmp_path / "out"), *extra])
         assert result.exit_code == 1 and "error:" in result.output and "judge" in result.output
         assert not (tmp_path / "out").exists()
+    # the preference stages start from the published checkpoint by default: leaving it out needs --pref-model trained
+    result = CliRunner().invoke(app, ["demo", "--out", str(tmp_path / "out"), "--pretrained", ""])
+    assert result.exit_code == 1 and "error:" in result.output and "published checkpoint" in result.output
+    assert not (tmp_path / "out").exists()
 
 
 def test_demo_learning_rate_decay_ego_weight_perturbation_and_average_reach_the_training_run(tmp_path):
