@@ -125,3 +125,18 @@ def test_the_shipped_fine_tunes_keep_their_base_encoder_bit_for_bit(fine_tune, b
     encoder = [k for k in tuned if k.startswith("encoder.")]
     assert encoder and all(torch.equal(tuned[k], start[k].to(tuned[k].dtype)) for k in encoder)
     assert any(not torch.equal(tuned[k], start[k].to(tuned[k].dtype)) for k in tuned if k.startswith("denoiser."))
+
+
+def test_the_shipped_warm_start_is_its_base_trained_on_with_the_same_config():
+    """`sumo-small-v5` is `sumo-small-v2-avg20k` trained further from its weights (`gendrive train base --init`):
+    the same model config, every tensor moved (the encoder too, unlike a DDPO fine-tune), its command recorded."""
+    import json
+
+    warm, base = (resolve_checkpoint(f"pretrained:{name}") for name in ("sumo-small-v5", "sumo-small-v2-avg20k"))
+    assert GenDrive.from_pretrained(warm).config == GenDrive.from_pretrained(base).config
+    tuned, start = load_file(warm / hub.WEIGHTS_FILE), load_file(base / hub.WEIGHTS_FILE)
+    assert tuned.keys() == start.keys()
+    for prefix in ("encoder.", "denoiser."):
+        assert any(not torch.equal(tuned[k], start[k]) for k in tuned if k.startswith(prefix))
+    recipe = json.loads((warm / hub.RECIPE_FILE).read_text())
+    assert any("--init pretrained:sumo-small-v2-avg20k" in c for c in recipe["commands"])
