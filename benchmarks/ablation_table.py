@@ -130,6 +130,14 @@ ABLATIONS = (
     ("demo_ft100_sumo300.json", "the demo's fine-tune (100 DDPO steps from v2, its own evaluator) instead of v2"),
     ("demo_zero100_sumo300.json", "the same 100 steps with zero reward (the regulariser alone) instead of v2"),
     ("demo_ft100_vs_zero_sumo300.json", "the demo's 100 DDPO steps: its evaluator's reward instead of zero"),
+    ("warm_start_8000_vs_avg20k.json", "the average at 20k trained 8000 more steps (`--init`) instead of it"),
+    ("warm_start_12000_vs_avg20k.json", "the average at 20k trained 12,000 more steps (`sumo-small-v5`) instead of it"),
+    ("ddpo_learned_v2_alpha0.3_v5.json", "DDPO, reward v2, alpha 0.3, 300 steps from `sumo-small-v5`: `sumo-small-v6`"),
+    ("ddpo_v5_vs_v4.json", "`sumo-small-v6` instead of `sumo-small-v4` (the same fine-tune of a better base)"),
+    (
+        "ft_v5_single_vs_base_multi_learned_v2.json",
+        "`sumo-small-v6` single, not the 20k average + 16 samples + eval. v2",
+    ),
 )
 
 

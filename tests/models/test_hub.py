@@ -114,6 +114,7 @@ def test_the_shipped_evaluators_load_by_name_for_the_shipped_generators(name, fu
         ("sumo-small-v2-ddpo-pdm", "sumo-small-v2"),
         ("sumo-small-v3", "sumo-small-v2-avg20k"),
         ("sumo-small-v4", "sumo-small-v2-avg20k"),
+        ("sumo-small-v6", "sumo-small-v5"),
     ],
 )
 def test_the_shipped_fine_tunes_keep_their_base_encoder_bit_for_bit(fine_tune, base):
