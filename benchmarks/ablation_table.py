@@ -138,6 +138,11 @@ ABLATIONS = (
         "ft_v5_single_vs_base_multi_learned_v2.json",
         "`sumo-small-v6` single, not the 20k average + 16 samples + eval. v2",
     ),
+    ("v5_multi_learned_vs_single.json", "`sumo-small-v5`: 16 samples + evaluator v2 instead of one sample"),
+    ("v5_multi_learned_vs_avg20k_multi_learned.json", "Multiple + evaluator v2: `sumo-small-v5`, not the 20k average"),
+    ("ft_v6_single_vs_v5_multi_learned.json", "`sumo-small-v6` single, not its base + 16 samples + evaluator v2"),
+    ("ft_v6_multi_vs_single.json", "`sumo-small-v6`: 16 samples + evaluator v2 instead of one sample"),
+    ("ft_v6_multi_vs_v5_multi_learned.json", "Multiple + evaluator v2: `sumo-small-v6` instead of its base"),
 )
 
 
