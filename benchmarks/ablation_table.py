@@ -143,6 +143,8 @@ ABLATIONS = (
     ("ft_v6_single_vs_v5_multi_learned.json", "`sumo-small-v6` single, not its base + 16 samples + evaluator v2"),
     ("ft_v6_multi_vs_single.json", "`sumo-small-v6`: 16 samples + evaluator v2 instead of one sample"),
     ("ft_v6_multi_vs_v5_multi_learned.json", "Multiple + evaluator v2: `sumo-small-v6` instead of its base"),
+    ("ddpo_zero_alpha0.3_v5.json", "DDPO control, zero reward, 300 steps from `sumo-small-v5` (vs v5)"),
+    ("ddpo_learned_v2_alpha0.3_v5_vs_zero.json", "from `sumo-small-v5`: reward v2 (`sumo-small-v6`) instead of zero"),
 )
 
 
