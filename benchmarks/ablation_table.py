@@ -145,6 +145,8 @@ ABLATIONS = (
     ("ft_v6_multi_vs_v5_multi_learned.json", "Multiple + evaluator v2: `sumo-small-v6` instead of its base"),
     ("ddpo_zero_alpha0.3_v5.json", "DDPO control, zero reward, 300 steps from `sumo-small-v5` (vs v5)"),
     ("ddpo_learned_v2_alpha0.3_v5_vs_zero.json", "from `sumo-small-v5`: reward v2 (`sumo-small-v6`) instead of zero"),
+    ("v5_multi_pdm_vs_single.json", "`sumo-small-v5`: 16 samples + PDM selection instead of one sample"),
+    ("v5_multi_learned_vs_pdm.json", "`sumo-small-v5`, 16 samples: evaluator v2's choice instead of PDM's"),
 )
 
 
