@@ -379,3 +379,15 @@ def test_a_non_finite_loss_stops_before_the_update_naming_what_is_kept(ddpo_args
     assert kept == (["step-00000001"] if ckpt_every else [])
     expected = "the last good checkpoint is" if ckpt_every else f"no checkpoint yet: the base model {args.base}"
     assert expected in str(info.value)
+
+
+def test_a_cache_of_other_sample_sizes_than_the_base_model_is_refused_naming_the_fields(
+    ddpo_args, small_cache, tiny_config, tmp_path
+):
+    other = dataclasses.replace(
+        CachedSamples(small_cache).config, num_agents=CachedSamples(small_cache).config.num_agents + 1
+    )
+    GenDrive(dataclasses.replace(tiny_config, features=other)).save_pretrained(tmp_path / "other")
+    with pytest.raises(ValueError, match="other samples than the cache") as raised:
+        train_ddpo(ddpo_args(base=str(tmp_path / "other")), ego_final_y)
+    assert "num_agents" in str(raised.value) and not (tmp_path / "ddpo" / "checkpoints").exists()

@@ -18,7 +18,7 @@ from gendrive.data import read_scenarios
 from gendrive.demo.config import DemoPaths
 from gendrive.demo.finetune import PAPER_DDPO_STEPS
 from gendrive.demo.preferences import VIEWS_FILE
-from gendrive.demo.table1 import TABLE1_NAMES, table1_rows, table1_tables
+from gendrive.demo.table1 import TABLE1_NAMES, is_gendrive_row, table1_rows, table1_tables
 from gendrive.report.cases import CaseRecord, render_case
 from gendrive.report.curves import read_metrics, training_curves
 from gendrive.report.html import Figure64, PlannerResult, ReportInputs, figure_png, write_report
@@ -71,7 +71,7 @@ def comparison_notes(summaries: dict[str, dict[str, Any]], planners: list[dict[s
     pdm = summaries.get("pdm_closed")
     for row, label in rows.items():
         ours, paper = summaries.get(label), PAPER.get(row)
-        if not row.startswith(("base_", "finetuned_")) or not ours or ours.get("score") is None:
+        if not is_gendrive_row(row) or not ours or ours.get("score") is None:
             continue
         if not pdm or pdm.get("score") is None or paper is None:
             continue

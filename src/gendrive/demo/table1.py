@@ -33,6 +33,11 @@ TABLE1_NAMES = {
 }
 
 
+def is_gendrive_row(row: str) -> bool:
+    """A Gen-Drive row of Table I (a base or fine-tuned generator), not a baseline's."""
+    return row.startswith(("base_", "finetuned_"))
+
+
 def table1_rows(planners: list[dict[str, Any]]) -> dict[str, str]:
     """Table I row label -> demo row label, in Table I's order, from `config.json`'s planner rows (`table1`, set
     by `gendrive.demo.pipeline.planner_runs`: the base rows are those of the generator the evaluator and the
@@ -61,7 +66,7 @@ def table1_entries(paths: DemoPaths, planners: list[dict[str, Any]]) -> dict[str
         }
     base = entries.get(BASE_SINGLE)
     for row, entry in entries.items():
-        if base is None or row == BASE_SINGLE or not row.startswith(("base_", "finetuned_")):
+        if base is None or row == BASE_SINGLE or not is_gendrive_row(row):
             continue
         try:
             entry["vs_base_single"] = compare_runs(Path(base["folder"]), Path(entry["folder"])).to_dict()

@@ -40,6 +40,18 @@ def save_weights(module: torch.nn.Module, path: str | Path) -> None:
     save_file({k: v.detach().cpu().contiguous() for k, v in module.state_dict().items()}, path)
 
 
+def load_weights(module: torch.nn.Module, path: str | Path, device: torch.device | str = "cpu") -> None:
+    """Load a safetensors file written by `save_weights` into `module`.
+
+    Raises:
+        ReadError: no such file, or the weights of another model.
+    """
+    try:
+        module.load_state_dict(load_file(path, device=str(device)))
+    except (OSError, RuntimeError) as exc:
+        raise ReadError(path, f"cannot load the weights: {exc}") from exc
+
+
 #: A differentiable cost of generated scenes: states (B, S, N_a, T_f, 4) -> (B, S) (lower is better).
 StateCost = Callable[[Tensor], Tensor]
 
@@ -287,9 +299,5 @@ class GenDrive(nn.Module):
         except (OSError, KeyError, ValueError, TypeError) as exc:
             raise ReadError(directory / CONFIG_FILE, f"not a gendrive model config: {exc}") from exc
         model = cls(config)
-        try:
-            state = load_file(directory / WEIGHTS_FILE, device=str(device))
-            model.load_state_dict(state)
-        except (OSError, RuntimeError) as exc:
-            raise ReadError(directory / WEIGHTS_FILE, f"cannot load the weights: {exc}") from exc
+        load_weights(model, directory / WEIGHTS_FILE, device)
         return model.to(device)

@@ -42,16 +42,15 @@ from torch.utils.data import DataLoader, Sampler
 from torch.utils.tensorboard import SummaryWriter
 
 from gendrive.features.dataset import BlockBatchSampler, CachedSamples
-from gendrive.features.spec import FeatureConfig
-from gendrive.models.config import ModelConfig, apply_overrides, config_differences, config_to_dict
+from gendrive.models.config import ModelConfig, apply_overrides, config_to_dict
 from gendrive.models.evaluator import generator_config
-from gendrive.models.generator import GenDrive, autocast_for
+from gendrive.models.generator import WEIGHTS_FILE, GenDrive, autocast_for, load_weights
 from gendrive.train.args import TrainArgs
 from gendrive.train.checkpoint import (
+    check_cache_features,
     checkpoint_dir,
     latest_checkpoint,
     load_checkpoint,
-    load_model_weights,
     resolve_checkpoint,
     save_checkpoint,
 )
@@ -220,22 +219,6 @@ def _checkpoint_on_interrupt(checkpoint, world: int) -> Iterator[None]:
         raise
 
 
-def init_config(init: Path, features: FeatureConfig, data: str) -> ModelConfig:
-    """The model config of the `--init` checkpoint, which must read the cache's samples.
-
-    Raises:
-        ValueError: its feature config is not the cache's (naming the fields that differ).
-    """
-    config = generator_config(init)
-    differences = config_differences(config.features, features)
-    if differences:
-        raise ValueError(
-            f"--init {init}: the model reads other samples than the cache {data} holds ({'; '.join(differences)}); "
-            "cache the data with the model's feature config"
-        )
-    return config
-
-
 def train(args: TrainArgs) -> dict[str, float]:
     """Train (or resume) a base diffusion model; returns the final validation metrics (also in OUT/val.json)."""
     # ---------------- distributed set-up, device, seeding ----------------
@@ -265,11 +248,12 @@ def train(args: TrainArgs) -> dict[str, float]:
     if init is None:
         model_config = dataclasses.replace(ModelConfig.preset(args.config), features=train_set.config)
     else:
-        model_config = init_config(init, train_set.config, args.data)
+        model_config = generator_config(init)
+        check_cache_features(model_config.features, train_set.config, init, args.data)
     model_config = apply_overrides(model_config, args.overrides)
     model = GenDrive(model_config).to(device)
     if init is not None and resume_from is None:
-        load_model_weights(init, model)
+        load_weights(model, init / WEIGHTS_FILE)  # the weight average where the run kept one
     optimizer = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
     average = new_average(model) if args.ema > 0 else None
     config = {"train": config_to_dict(args), "data": {"cache": str(Path(args.data).resolve()), "world_size": world}}

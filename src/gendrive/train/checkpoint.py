@@ -24,6 +24,8 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from gendrive.data.errors import ReadError
+from gendrive.features.spec import FeatureConfig
+from gendrive.models.config import config_differences
 from gendrive.models.generator import WEIGHTS_FILE, GenDrive, save_weights
 from gendrive.models.hub import is_pretrained, pretrained_path
 
@@ -94,17 +96,18 @@ def latest_checkpoint(run: str | Path) -> Path | None:
     return found[-1] if found else None
 
 
-def load_model_weights(path: str | Path, model: torch.nn.Module) -> None:
-    """A checkpoint's model.safetensors (the weight average where its run kept one) into `model`.
+def check_cache_features(model: FeatureConfig, cache: FeatureConfig, checkpoint: str | Path, data: str) -> None:
+    """Refuse a cache whose samples are not the ones the model of `checkpoint` reads.
 
     Raises:
-        ReadError: no such file, or weights of another model.
+        ValueError: naming the feature fields that differ.
     """
-    file = Path(path) / WEIGHTS_FILE
-    try:
-        model.load_state_dict(load_file(file))
-    except (OSError, RuntimeError) as exc:
-        raise ReadError(file, f"cannot load the weights: {exc}") from exc
+    differences = config_differences(model, cache)
+    if differences:
+        raise ValueError(
+            f"{checkpoint}: the model reads other samples than the cache {data} holds ({'; '.join(differences)}); "
+            "cache the data with the model's feature config"
+        )
 
 
 def load_checkpoint(

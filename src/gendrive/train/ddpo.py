@@ -75,7 +75,13 @@ from gendrive.train.base import (
     step_generator,
     to_device,
 )
-from gendrive.train.checkpoint import checkpoint_dir, latest_checkpoint, load_checkpoint, save_checkpoint
+from gendrive.train.checkpoint import (
+    check_cache_features,
+    checkpoint_dir,
+    latest_checkpoint,
+    load_checkpoint,
+    save_checkpoint,
+)
 from gendrive.train.ddpo_args import DDPOArgs
 from gendrive.train.scene_metrics import scene_metrics
 
@@ -375,11 +381,7 @@ def train_ddpo(args: DDPOArgs, reward: RewardFn, validate: Validator | None = No
 
     # ---------------- model (only the denoiser trains) and optimizer ----------------
     model = GenDrive.from_pretrained(args.base, device=device).eval()
-    if model.config.features != contexts.config:
-        raise ValueError(
-            f"{args.data} was cached with other sample sizes than the base model {args.base} was trained on; "
-            "cache the fine-tuning data with the model's feature config"
-        )
+    check_cache_features(model.config.features, contexts.config, args.base, args.data)
     for name, parameter in model.named_parameters():
         parameter.requires_grad_(name.startswith("denoiser."))
     optimizer = torch.optim.AdamW(model.denoiser.parameters(), lr=args.lr, weight_decay=args.weight_decay)
