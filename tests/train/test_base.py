@@ -79,6 +79,24 @@ def test_a_warm_start_begins_from_the_init_weights_and_config_with_a_fresh_sched
         train(tiny_args(out=str(tmp_path / "bad"), init=str(other), max_steps=1))
 
 
+def test_a_warm_start_with_more_layers_grows_the_init_model(tiny_args, tmp_path):
+    first = tiny_args(out=str(tmp_path / "first"), max_steps=2, ckpt_every=0, val_every=0)
+    train(first)
+    init = load_file(list_checkpoints(first.out)[-1] / "model.safetensors")
+    depth = json.loads((list_checkpoints(first.out)[-1] / "config.json").read_text())["model"]["decoder_layers"]
+    deeper = ("encoder_layers=3", f"decoder_layers={depth + 1}")
+    warm = tiny_args(out=str(tmp_path / "warm"), init=first.out, overrides=deeper, max_steps=1, lr=0.0, val_every=0)
+    train(warm)
+    saved = list_checkpoints(warm.out)[-1]
+    grown = load_file(saved / "model.safetensors")
+    assert json.loads((saved / "config.json").read_text())["model"]["decoder_layers"] == depth + 1
+    for name, value in init.items():
+        torch.testing.assert_close(grown[name], value, rtol=0, atol=0, msg=name)
+    assert torch.count_nonzero(grown[f"denoiser.blocks.{depth}.mlp.proj.weight"]) == 0
+    with pytest.raises(ValueError, match="cannot grow the model: d_model"):
+        train(tiny_args(out=str(tmp_path / "wide"), init=first.out, overrides=("d_model=64",), max_steps=1))
+
+
 def test_learning_rate_decays_by_0_95_every_1000_steps(tiny_args):
     args = tiny_args()
     assert learning_rate(args, 0) == 2e-4 and learning_rate(args, 999) == 2e-4

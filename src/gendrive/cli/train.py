@@ -38,7 +38,9 @@ def base(
     init: str = typer.Option(
         _D.init,
         "--init",
-        help="Start from these weights (checkpoint, run or pretrained:NAME) and their model config; fresh optimizer.",
+        help="Start from these weights (checkpoint, run or pretrained:NAME) and their model config; fresh optimizer. "
+        "With --set encoder_layers=N / decoder_layers=N above theirs, the model is grown deeper (added blocks start "
+        "as the identity).",
     ),
     batch_size: int = typer.Option(_D.batch_size, "--batch-size", "-b", min=1, help="Samples per step per process."),
     epochs: float = typer.Option(_D.epochs, "--epochs", help="Passes over the train split."),
@@ -91,6 +93,8 @@ def base(
         gendrive train base --data cache/sumo10k --out runs/sumo-ema --config small --ema 0.999
 
         gendrive train base --data cache/sumo10k --out runs/longer --init pretrained:sumo-small-v2-avg20k --lr 2e-4
+
+        gendrive train base -d cache/sumo10k -o runs/deeper --init pretrained:sumo-small-v5 --set decoder_layers=4
 
         torchrun --nproc_per_node 8 -m gendrive train base --data cache/womd --out runs/paper --config paper
     """

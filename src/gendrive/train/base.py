@@ -44,13 +44,14 @@ from torch.utils.tensorboard import SummaryWriter
 from gendrive.features.dataset import BlockBatchSampler, CachedSamples
 from gendrive.models.config import ModelConfig, apply_overrides, config_to_dict
 from gendrive.models.evaluator import generator_config
-from gendrive.models.generator import WEIGHTS_FILE, GenDrive, autocast_for, load_weights
+from gendrive.models.generator import GenDrive, autocast_for
 from gendrive.train.args import TrainArgs
 from gendrive.train.checkpoint import (
     check_cache_features,
     checkpoint_dir,
     latest_checkpoint,
     load_checkpoint,
+    load_init_weights,
     resolve_checkpoint,
     save_checkpoint,
 )
@@ -248,12 +249,13 @@ def train(args: TrainArgs) -> dict[str, float]:
     if init is None:
         model_config = dataclasses.replace(ModelConfig.preset(args.config), features=train_set.config)
     else:
-        model_config = generator_config(init)
-        check_cache_features(model_config.features, train_set.config, init, args.data)
+        init_config = generator_config(init)
+        check_cache_features(init_config.features, train_set.config, init, args.data)
+        model_config = init_config
     model_config = apply_overrides(model_config, args.overrides)
     model = GenDrive(model_config).to(device)
     if init is not None and resume_from is None:
-        load_weights(model, init / WEIGHTS_FILE)  # the weight average where the run kept one
+        load_init_weights(model, init, init_config)
     optimizer = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
     average = new_average(model) if args.ema > 0 else None
     config = {"train": config_to_dict(args), "data": {"cache": str(Path(args.data).resolve()), "world_size": world}}

@@ -25,8 +25,9 @@ from safetensors.torch import load_file, save_file
 
 from gendrive.data.errors import ReadError
 from gendrive.features.spec import FeatureConfig
-from gendrive.models.config import config_differences
-from gendrive.models.generator import WEIGHTS_FILE, GenDrive, save_weights
+from gendrive.models.config import ModelConfig, config_differences
+from gendrive.models.generator import WEIGHTS_FILE, GenDrive, load_weights, save_weights
+from gendrive.models.growth import grow_state
 from gendrive.models.hub import is_pretrained, pretrained_path
 
 PREFIX = "step-"
@@ -108,6 +109,29 @@ def check_cache_features(model: FeatureConfig, cache: FeatureConfig, checkpoint:
             f"{checkpoint}: the model reads other samples than the cache {data} holds ({'; '.join(differences)}); "
             "cache the data with the model's feature config"
         )
+
+
+def load_init_weights(model: GenDrive, init: Path, init_config: ModelConfig) -> None:
+    """A warm start (`train base --init`): the weights of checkpoint `init` (the weight average where its run kept
+    one) into `model`; a model deeper than `init_config` (more encoder layers or denoiser blocks, nothing else
+    changed) is grown from them (`gendrive.models.growth`).
+
+    Raises:
+        ReadError: weights that cannot be read.
+        ValueError: a model that differs from `init_config` in more than its depths (the fields named).
+    """
+    if model.config == init_config:
+        load_weights(model, init / WEIGHTS_FILE)
+        return
+    try:
+        source = load_file(init / WEIGHTS_FILE)
+    except OSError as exc:
+        raise ReadError(init / WEIGHTS_FILE, f"cannot load the weights: {exc}") from exc
+    try:
+        grown = grow_state(source, init_config, model.state_dict(), model.config)
+    except ValueError as exc:
+        raise ValueError(f"--init {init}: {exc}") from exc
+    model.load_state_dict(grown)
 
 
 def load_checkpoint(
