@@ -194,13 +194,12 @@ def test_a_checkpoint_round_trips_and_is_checked_against_the_generator(evaluator
         )
     assert read_config(tmp_path / "ev")[0] == evaluator.config
     assert check_generator(tmp_path / "ev", generator) == evaluator.config
-    other = dataclasses.replace(generator, d_model=64)
-    with pytest.raises(ValueError, match=r"d_model: 64 != 32"):
-        check_generator(tmp_path / "ev", other)
+    wider = dataclasses.replace(generator, d_model=64, decoder_layers=4)  # other layers, the same scenes
+    assert check_generator(tmp_path / "ev", wider) == evaluator.config
     fewer = dataclasses.replace(generator, features=dataclasses.replace(SMALL, num_predicted=8))
     with pytest.raises(ValueError, match=r"features.num_predicted: 8 != 16"):
         check_generator(tmp_path / "ev", fewer)
-    assert config_differences(generator, other) == ["d_model: 32 != 64"]
+    assert config_differences(generator, wider) == ["d_model: 32 != 64", "decoder_layers: 2 != 4"]
     # a generator checkpoint is no evaluator, and an evaluator without its generator cannot be checked
     GenDrive(generator).save_pretrained(tmp_path / "gen")
     with pytest.raises(ReadError, match="not a scene evaluator"):

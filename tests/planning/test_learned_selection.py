@@ -41,8 +41,8 @@ def save_evaluator(folder, config: EvaluatorConfig, generator: ModelConfig, seed
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    """A generator run and evaluators: one trained for it, one for another feature config, one for another
-    generator config with the same features."""
+    """A generator run and evaluators: one trained for it, one for another feature config, one for a wider
+    generator with the same features."""
     root = tmp_path_factory.mktemp("runs")
     torch.manual_seed(0)
     GenDrive(GENERATOR).save_pretrained(root / "base" / "checkpoints" / "step-00000007")
@@ -55,7 +55,7 @@ def runs(tmp_path_factory):
             dataclasses.replace(EVALUATOR, features=fewer),
             dataclasses.replace(GENERATOR, features=fewer),
         ),
-        "other_generator": save_evaluator(root / "reward-d64", EVALUATOR, dataclasses.replace(GENERATOR, d_model=64)),
+        "wider_generator": save_evaluator(root / "reward-d64", EVALUATOR, dataclasses.replace(GENERATOR, d_model=64)),
     }
 
 
@@ -99,19 +99,17 @@ def test_learned_selection_drives_closed_loop(runs, scene):
     assert len(history.plans) >= 3 and planner.last_plan.selection.scores.shape == (4,)
 
 
-@pytest.mark.parametrize(
-    "which, message",
-    [
-        ("other_features", r"features\.num_predicted: 16 != 8"),
-        ("other_generator", r"d_model: 32 != 64"),
-    ],
-)
-def test_an_evaluator_trained_for_another_generator_config_is_refused_before_simulation(runs, which, message):
-    options = {"checkpoint": str(runs["base"]), "samples": 16, "select": "learned", "evaluator": str(runs[which])}
-    with pytest.raises(ValueError, match=message):
+def test_an_evaluator_trained_for_another_generator_config_is_refused_before_simulation(runs):
+    options = {"checkpoint": str(runs["base"]), "samples": 16, "select": "learned"}
+    options["evaluator"] = str(runs["other_features"])
+    with pytest.raises(ValueError, match=r"features\.num_predicted: 16 != 8"):
         check_planner_options("gendrive", GenDrivePlanner, options)
     with pytest.raises(ValueError, match="trained for another generator config"):
         GenDrivePlanner(**options)
+    # the generator's width is not what the evaluator reads: one trained on a wider generator's scenes scores these
+    options["evaluator"] = str(runs["wider_generator"])
+    check_planner_options("gendrive", GenDrivePlanner, options)
+    assert GenDrivePlanner(**options).selector.evaluator.config == EVALUATOR
 
 
 def test_learned_needs_an_evaluator_and_only_learned_takes_one(runs):

@@ -28,7 +28,7 @@ Inputs: the context sample the scenes were generated from (keys of `gendrive.fea
 The (B contexts × S scenes) go through every layer as one batch of B·S scenes: no loop over scenes.
 
 A checkpoint is `model.safetensors` + `config.json` ({"evaluator": EvaluatorConfig, "generator": {"model":
-ModelConfig, ...}, ...}); `check_generator` refuses to score the scenes of a generator with another config.
+ModelConfig, ...}, ...}); `check_generator` refuses to score the scenes of a generator with other features.
 """
 
 from __future__ import annotations
@@ -349,7 +349,11 @@ def generator_config(spec: str | Path) -> ModelConfig:
 
 
 def check_generator(directory: str | Path, generator: ModelConfig) -> EvaluatorConfig:
-    """Refuse an evaluator checkpoint that was not trained on the scenes of a generator with this config.
+    """Refuse an evaluator checkpoint that was not trained on scenes of the kind this generator makes.
+
+    What the evaluator reads is compared: the samples' feature config (N_a, T_f, the intervals, M, R, ...), its own
+    and that of the generator it was trained with. The generator's widths and depths are not: they do not change
+    what a scene is, so an evaluator trained on a small generator's scenes also scores a deeper or wider one's.
 
     Args:
         directory: the evaluator's checkpoint directory.
@@ -360,8 +364,8 @@ def check_generator(directory: str | Path, generator: ModelConfig) -> EvaluatorC
 
     Raises:
         ReadError: not an evaluator checkpoint, or one that records no generator.
-        ValueError: the evaluator's feature config or its recorded generator config differs from `generator`'s
-            (the message lists the differing fields).
+        ValueError: the evaluator's feature config or its recorded generator's differs from `generator`'s (the
+            message lists the differing fields).
     """
     config, data = read_config(directory)
     try:
@@ -369,7 +373,7 @@ def check_generator(directory: str | Path, generator: ModelConfig) -> EvaluatorC
     except (KeyError, TypeError, ValueError) as exc:
         raise ReadError(Path(directory) / CONFIG_FILE, f"records no generator config: {exc}") from exc
     problems = {f"features.{line}" for line in config_differences(generator.features, config.features)}
-    problems |= set(config_differences(generator, trained_on))
+    problems |= {f"features.{line}" for line in config_differences(generator.features, trained_on.features)}
     if problems:
         raise ValueError(
             f"the scene evaluator {directory} was trained for another generator config (this generator's value "
