@@ -3,13 +3,14 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from safetensors.torch import load_file
 
 from gendrive.features.dataset import CachedSamples
 from gendrive.models.generator import GenDrive
-from gendrive.train.base import learning_rate, train
+from gendrive.train.base import learning_rate, train, validation_sampler
 from gendrive.train.checkpoint import ONLINE_WEIGHTS, list_checkpoints
 
 
@@ -95,6 +96,15 @@ def test_a_warm_start_with_more_layers_grows_the_init_model(tiny_args, tmp_path)
     assert torch.count_nonzero(grown[f"denoiser.blocks.{depth}.mlp.proj.weight"]) == 0
     with pytest.raises(ValueError, match="cannot grow the model: d_model"):
         train(tiny_args(out=str(tmp_path / "wide"), init=first.out, overrides=("d_model=64",), max_steps=1))
+
+
+def test_validation_draws_the_same_samples_from_all_over_the_split_every_time(tiny_args):
+    args = tiny_args(batch_size=16, seed=3)
+    first = [list(b) for b in validation_sampler(10_000, args)]
+    assert first == [list(b) for b in validation_sampler(10_000, args)]  # the same batches at every validation
+    scored = np.concatenate(first[:8])  # the 8 batches a validation scores
+    assert scored.min() < 1000 and scored.max() > 9000  # from all over the split, not its first 128 samples
+    assert sorted(np.concatenate(first).tolist()) == list(range(10_000))  # every sample once
 
 
 def test_learning_rate_decays_by_0_95_every_1000_steps(tiny_args):

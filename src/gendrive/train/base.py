@@ -16,7 +16,8 @@ resumes from them instead.
 With `--ema β` (not in the paper) the loop keeps an exponential moving average of the weights
 (`gendrive.train.weight_average`), which checkpoints hold as their model and which validation scores.
 
-Validation (`evaluate`): the Eq. (3) loss on validation batches, and S generated scenes per sample scored by
+Validation (`evaluate`): the Eq. (3) loss on `val_batches` batches drawn over the whole validation split (a seeded
+shuffle, the same samples at every validation), and S generated scenes per sample scored by
 `gendrive.train.scene_metrics` (ADE/FDE of the ego plan and all agents, minADE over S, collision and off-road
 rates, with the logged futures' rates as a reference).
 """
@@ -175,6 +176,14 @@ def to_device(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str,
     return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
 
 
+def validation_sampler(num_samples: int, args: TrainArgs, rank: int = 0, world: int = 1) -> BlockBatchSampler:
+    """Validation batches drawn over the whole split by a seeded shuffle, the same at every validation (the first
+    `val_batches` of them are scored): samples of many scenarios, not the split's first few."""
+    return BlockBatchSampler(
+        num_samples, args.batch_size, 1, True, args.seed, drop_last=False, rank=rank, world_size=world
+    )
+
+
 def sample_noise(model: GenDrive, batch_size: int, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
     """One noise level k ~ U{1..K} per scene and Gaussian noise for the N_a × T_f × 2 joint actions."""
     cfg = model.config
@@ -236,9 +245,7 @@ def train(args: TrainArgs) -> dict[str, float]:
     )
     if len(train_sampler) == 0:
         raise ValueError(f"{args.data}: {len(train_set)} training samples make no batch of {args.batch_size} per rank")
-    val_sampler = BlockBatchSampler(
-        len(val_set), args.batch_size, 1, False, args.seed, drop_last=False, rank=rank, world_size=world
-    )
+    val_sampler = validation_sampler(len(val_set), args, rank, world)
     val_loader = DataLoader(val_set, sampler=val_sampler, batch_size=None, num_workers=args.num_workers)
     steps_per_epoch = len(train_sampler)
     total_steps = args.max_steps or max(1, math.ceil(args.epochs * steps_per_epoch))
