@@ -147,6 +147,7 @@ ABLATIONS = (
     ("ddpo_learned_v2_alpha0.3_v5_vs_zero.json", "from `sumo-small-v5`: reward v2 (`sumo-small-v6`) instead of zero"),
     ("v5_multi_pdm_vs_single.json", "`sumo-small-v5`: 16 samples + PDM selection instead of one sample"),
     ("v5_multi_learned_vs_pdm.json", "`sumo-small-v5`, 16 samples: evaluator v2's choice instead of PDM's"),
+    ("deep_8000_vs_v5.json", "`sumo-small-v5` grown to 4 + 4 layers, 8000 steps (`--init`, `--set`) instead of it"),
 )
 
 
