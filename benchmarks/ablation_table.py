@@ -148,6 +148,8 @@ ABLATIONS = (
     ("v5_multi_pdm_vs_single.json", "`sumo-small-v5`: 16 samples + PDM selection instead of one sample"),
     ("v5_multi_learned_vs_pdm.json", "`sumo-small-v5`, 16 samples: evaluator v2's choice instead of PDM's"),
     ("deep_8000_vs_v5.json", "`sumo-small-v5` grown to 4 + 4 layers, 8000 steps (`--init`, `--set`) instead of it"),
+    ("deep_16000_vs_v5.json", "`sumo-small-v5` grown to 4 + 4 layers, 16,000 steps instead of it"),
+    ("real_deep_16000_vs_v5.json", "real-data suite: `sumo-small-v5` grown to 4 + 4 layers, 16,000 steps, not v5"),
 )
 
 

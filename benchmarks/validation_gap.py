@@ -1,8 +1,13 @@
-"""Generator checkpoints on a spread-out subset of the train and validation splits: Eq. (3) loss, ego ADE/FDE at 5 s.
+"""Generator checkpoints open loop on spread-out samples of their training cache's splits and of held-out towns.
 
 Usage:
-    python benchmarks/validation_gap.py --data runs/cache10k --checkpoints pretrained:sumo-small-v5 \
-        runs/v5-deep/checkpoints/step-00016000 [--batches 24 --samples 4]
+    gendrive data cache ~/.cache/gendrive/bench/sumo-300/scenarios --out runs/cache-sumo300 --config small \
+        --stride 0.5 --val-fraction 0     # the benchmark's towns, which no training seed shares
+    python benchmarks/validation_gap.py --data runs/cache10k --held-out runs/cache-sumo300 \
+        --checkpoints pretrained:sumo-small-v5 runs/v5-deep/checkpoints/step-00016000 [--batches 24 --samples 4]
+
+Reported per checkpoint and split (`train`, `val`: the training cache's; `held_out`: the `--held-out` cache's
+samples, drawn the same way): Eq. (3) loss, ego ADE / FDE at 5 s, all agents' ADE / FDE, the ego's off-road rate.
 
 Every checkpoint sees the same `--batches` x 16 samples of each split, drawn uniformly over the split (a seeded
 shuffle, one sample per draw), with the same noise (`gendrive.train.base.evaluate`, `--samples` generated scenes
@@ -35,7 +40,8 @@ METRICS = ("loss", "ego_ade", "ego_fde", "ade", "fde", "ego_offroad")
 
 
 def split_metrics(model: GenDrive, data: Path, split: str, batches: int, samples: int, seed: int) -> dict:
-    """`evaluate` on `batches` batches of 16 drawn uniformly over `split` (the same for every model)."""
+    """`evaluate` on `batches` batches of 16 drawn uniformly over `split` of cache `data` (the same for every
+    model)."""
     dataset = CachedSamples(data, split)
     sampler = BlockBatchSampler(len(dataset), 16, 1, True, seed, drop_last=True)
     loader = DataLoader(dataset, sampler=sampler, batch_size=None)
@@ -46,6 +52,7 @@ def split_metrics(model: GenDrive, data: Path, split: str, batches: int, samples
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--data", type=Path, required=True, help="a sample cache (gendrive data cache)")
+    parser.add_argument("--held-out", type=Path, help="a cache of scenarios from towns the training never saw")
     parser.add_argument("--checkpoints", nargs="+", required=True, help="runs, checkpoints or pretrained:NAME")
     parser.add_argument("--batches", type=int, default=24)
     parser.add_argument("--samples", type=int, default=4)
@@ -60,11 +67,12 @@ def main() -> None:
         rows[spec] = {
             s: split_metrics(model, args.data, s, args.batches, args.samples, args.seed) for s in ("train", "val")
         }
+        if args.held_out is not None:
+            rows[spec]["held_out"] = split_metrics(model, args.held_out, "train", args.batches, args.samples, args.seed)
         print(spec, json.dumps(rows[spec]), flush=True)
     report = {
-        "command": "python benchmarks/validation_gap.py --data {} --checkpoints {} --batches {} --samples {}".format(
-            args.data, " ".join(args.checkpoints), args.batches, args.samples
-        ),
+        "command": "python benchmarks/validation_gap.py --data {} --held-out {} --checkpoints {} --batches {} "
+        "--samples {}".format(args.data, args.held_out, " ".join(args.checkpoints), args.batches, args.samples),
         "samples_per_split": args.batches * 16,
         "checkpoints": rows,
         "seconds": time.perf_counter() - started,
