@@ -152,6 +152,7 @@ ABLATIONS = (
     ("real_deep_16000_vs_v5.json", "real-data suite: `sumo-small-v5` grown to 4 + 4 layers, 16,000 steps, not v5"),
     ("ddpo_learned_v2_alpha0.3_deep.json", "DDPO, v6's recipe, from v5 grown to 4 + 4 layers (vs that base)"),
     ("ddpo_deep_vs_v6.json", "the same fine-tune of the 4 + 4 base instead of `sumo-small-v6`"),
+    ("real_ddpo_learned_v2_alpha0.3_deep.json", "real-data suite: that fine-tune of the 4 + 4 base, not the base"),
 )
 
 
