@@ -7,7 +7,7 @@ import torch
 
 from gendrive.models.config import ModelConfig
 from gendrive.models.generator import GenDrive
-from gendrive.models.growth import grow_state, growth_differences
+from gendrive.models.growth import grow_state, grows
 from gendrive.testing import random_batch
 
 SOURCE = dataclasses.replace(ModelConfig.small(), d_model=32, num_heads=2, encoder_layers=1, decoder_layers=1, knn=12)
@@ -44,13 +44,10 @@ def test_the_added_blocks_learn_from_the_first_step():
     assert all(m.weight.grad is not None and m.weight.grad.abs().sum() > 0 for m in zeroed)  # that get gradients
 
 
-def test_only_depth_may_grow_and_the_refusal_names_the_fields():
+def test_only_depth_may_grow_and_the_refusal_names_the_reason():
+    assert grows(SOURCE, DEEPER) and not grows(DEEPER, SOURCE) and not grows(SOURCE, SOURCE)
+    with pytest.raises(ValueError, match=r"not removed \(encoder_layers: 3 > 1; decoder_layers: 2 > 1\)"):
+        grow_state(GenDrive(DEEPER).state_dict(), DEEPER, GenDrive(SOURCE).state_dict(), SOURCE)
     wider = dataclasses.replace(DEEPER, d_model=64)
-    assert growth_differences(SOURCE, DEEPER) == []
-    assert any(p.startswith("d_model") for p in growth_differences(SOURCE, wider))
-    assert growth_differences(DEEPER, SOURCE) == [
-        "encoder_layers: 3 > 1 (layers can be added, not removed)",
-        "decoder_layers: 2 > 1 (layers can be added, not removed)",
-    ]
-    with pytest.raises(ValueError, match="cannot grow the model: d_model"):
+    with pytest.raises(ValueError, match=r"no weight .* of shape .*other config differences: d_model: 32 != 64"):
         grow_state(GenDrive(SOURCE).state_dict(), SOURCE, GenDrive(wider).state_dict(), wider)

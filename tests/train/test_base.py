@@ -94,8 +94,13 @@ def test_a_warm_start_with_more_layers_grows_the_init_model(tiny_args, tmp_path)
     for name, value in init.items():
         torch.testing.assert_close(grown[name], value, rtol=0, atol=0, msg=name)
     assert torch.count_nonzero(grown[f"denoiser.blocks.{depth}.mlp.proj.weight"]) == 0
-    with pytest.raises(ValueError, match="cannot grow the model: d_model"):
-        train(tiny_args(out=str(tmp_path / "wide"), init=first.out, overrides=("d_model=64",), max_steps=1))
+    wider = (*deeper, "d_model=64")
+    with pytest.raises(ValueError, match=r"cannot grow the model: .*d_model: 32 != 64"):
+        train(tiny_args(out=str(tmp_path / "wide"), init=first.out, overrides=wider, max_steps=1))
+    # a change that keeps the weights' shapes applies on a warm start as before
+    train(tiny_args(out=str(tmp_path / "dropout"), init=first.out, overrides=("dropout=0.2",), max_steps=1, lr=0.0))
+    loaded = load_file(list_checkpoints(tmp_path / "dropout")[-1] / "model.safetensors")
+    assert all(torch.equal(loaded[name], value) for name, value in init.items())
 
 
 def test_validation_draws_the_same_samples_from_all_over_the_split_every_time(tiny_args):

@@ -20,7 +20,7 @@ from torch import Tensor
 
 from gendrive.models.config import ModelConfig, config_differences
 
-#: The config fields a grown model may increase; any other difference is refused.
+#: The config fields a grown model increases (the other fields keep the weights' shapes or the source cannot grow).
 GROWABLE = ("encoder_layers", "decoder_layers")
 
 #: state-dict prefixes of the two stacks, numbered by block.
@@ -30,16 +30,9 @@ _BLOCK = re.compile(r"^(encoder\.layers|denoiser\.blocks)\.(\d+)\.(.+)$")
 _RESIDUAL_OUTPUT = re.compile(r"^((self_|scene_|route_)?attn\.out|mlp\.proj)\.(weight|bias)$")
 
 
-def growth_differences(source: ModelConfig, target: ModelConfig) -> list[str]:
-    """Why `target` cannot be grown from `source` (empty when it can): a field other than `GROWABLE` differs, or a
-    growable one decreases."""
-    problems = [d for d in config_differences(source, target) if d.split(":")[0] not in GROWABLE]
-    problems += [
-        f"{name}: {getattr(source, name)} > {getattr(target, name)} (layers can be added, not removed)"
-        for name in GROWABLE
-        if getattr(target, name) < getattr(source, name)
-    ]
-    return problems
+def grows(source: ModelConfig, target: ModelConfig) -> bool:
+    """Whether `target` has more encoder layers or denoiser blocks than `source`."""
+    return any(getattr(target, name) > getattr(source, name) for name in GROWABLE)
 
 
 def grow_state(
@@ -49,12 +42,14 @@ def grow_state(
     new model's `state_dict()`) with their residual output projections zeroed (module docstring).
 
     Raises:
-        ValueError: the configs differ in more than `GROWABLE` (the differing fields named), or the source state
-            does not have the target's weights.
+        ValueError: fewer layers than the source's, or a weight of the target the source does not have at its shape
+            (another width, say; the message lists the config fields that differ besides the depths).
     """
-    problems = growth_differences(source, target)
-    if problems:
-        raise ValueError("cannot grow the model: " + "; ".join(problems))
+    fewer = [
+        f"{n}: {getattr(source, n)} > {getattr(target, n)}" for n in GROWABLE if getattr(target, n) < getattr(source, n)
+    ]
+    if fewer:
+        raise ValueError(f"cannot grow the model: layers can be added, not removed ({'; '.join(fewer)})")
     depth = {"encoder.layers": source.encoder_layers, "denoiser.blocks": source.decoder_layers}
     grown: dict[str, Tensor] = {}
     for key, fresh in target_state.items():
@@ -64,6 +59,10 @@ def grow_state(
             grown[key] = torch.zeros_like(fresh) if added else fresh.clone()
             continue
         if key not in source_state or source_state[key].shape != fresh.shape:
-            raise ValueError(f"cannot grow the model: the source has no weight {key} of shape {tuple(fresh.shape)}")
+            others = [d for d in config_differences(source, target) if d.split(":")[0] not in GROWABLE]
+            raise ValueError(
+                f"cannot grow the model: the source has no weight {key} of shape {tuple(fresh.shape)} "
+                f"(other config differences: {'; '.join(others) or 'none'})"
+            )
         grown[key] = source_state[key].to(fresh.dtype).clone()
     return grown

@@ -27,7 +27,7 @@ from gendrive.data.errors import ReadError
 from gendrive.features.spec import FeatureConfig
 from gendrive.models.config import ModelConfig, config_differences
 from gendrive.models.generator import WEIGHTS_FILE, GenDrive, load_weights, save_weights
-from gendrive.models.growth import grow_state
+from gendrive.models.growth import grow_state, grows
 from gendrive.models.hub import is_pretrained, pretrained_path
 
 PREFIX = "step-"
@@ -113,14 +113,14 @@ def check_cache_features(model: FeatureConfig, cache: FeatureConfig, checkpoint:
 
 def load_init_weights(model: GenDrive, init: Path, init_config: ModelConfig) -> None:
     """A warm start (`train base --init`): the weights of checkpoint `init` (the weight average where its run kept
-    one) into `model`; a model deeper than `init_config` (more encoder layers or denoiser blocks, nothing else
-    changed) is grown from them (`gendrive.models.growth`).
+    one) into `model`; a model with more encoder layers or denoiser blocks than `init_config` is grown from them
+    (`gendrive.models.growth`). Other config changes that keep the weights' shapes (dropout, loss weights) apply.
 
     Raises:
-        ReadError: weights that cannot be read.
-        ValueError: a model that differs from `init_config` in more than its depths (the fields named).
+        ReadError: weights that cannot be read or do not fit the model.
+        ValueError: a deeper model that cannot be grown from them (the reason named).
     """
-    if model.config == init_config:
+    if not grows(init_config, model.config):
         load_weights(model, init / WEIGHTS_FILE)
         return
     try:
