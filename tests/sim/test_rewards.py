@@ -111,6 +111,9 @@ def test_a_learned_reward_is_the_evaluators_score_of_every_scene_and_checks_the_
         expected = evaluator(batch, scenes.states).score
     assert rewards.shape == (len(samples), 2)
     torch.testing.assert_close(rewards, expected.float())
-    GenDrive(dataclasses.replace(generator, d_model=64)).save_pretrained(tmp_path / "other")
-    with pytest.raises(ValueError, match="d_model"):
+    fewer = dataclasses.replace(generator.features, num_predicted=8)
+    GenDrive(dataclasses.replace(generator, features=fewer)).save_pretrained(tmp_path / "other")
+    with pytest.raises(ValueError, match=r"features\.num_predicted: 8 != 16"):
         reward_from_name(str(tmp_path / "reward"), RewardContext(samples, generator=str(tmp_path / "other")))
+    GenDrive(dataclasses.replace(generator, d_model=64)).save_pretrained(tmp_path / "wider")  # the same scenes
+    reward_from_name(str(tmp_path / "reward"), RewardContext(samples, generator=str(tmp_path / "wider")))
