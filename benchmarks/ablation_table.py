@@ -153,6 +153,9 @@ ABLATIONS = (
     ("ddpo_learned_v2_alpha0.3_deep.json", "DDPO, v6's recipe, from v5 grown to 4 + 4 layers (vs that base)"),
     ("ddpo_deep_vs_v6.json", "the same fine-tune of the 4 + 4 base instead of `sumo-small-v6`"),
     ("real_ddpo_learned_v2_alpha0.3_deep.json", "real-data suite: that fine-tune of the 4 + 4 base, not the base"),
+    ("deep_multi_learned_vs_single.json", "the 4 + 4 base: 16 samples + evaluator v2 instead of one sample"),
+    ("deep_multi_learned_vs_v5_multi_learned.json", "Multiple + evaluator v2: the 4 + 4 base instead of v5"),
+    ("ft_deep_single_vs_deep_multi_learned.json", "its fine-tune, single, not the 4 + 4 base + 16 samples + eval. v2"),
 )
 
 
