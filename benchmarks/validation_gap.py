@@ -29,9 +29,9 @@ from pathlib import Path
 import torch
 from torch.utils.data import DataLoader
 
-from gendrive.features.dataset import BlockBatchSampler, CachedSamples
+from gendrive.features.dataset import CachedSamples
 from gendrive.models.generator import GenDrive
-from gendrive.train.base import evaluate
+from gendrive.train.base import evaluate, validation_sampler
 from gendrive.train.checkpoint import resolve_checkpoint
 from machine_facts import machine
 
@@ -43,7 +43,7 @@ def split_metrics(model: GenDrive, data: Path, split: str, batches: int, samples
     """`evaluate` on `batches` batches of 16 drawn uniformly over `split` of cache `data` (the same for every
     model)."""
     dataset = CachedSamples(data, split)
-    sampler = BlockBatchSampler(len(dataset), 16, 1, True, seed, drop_last=True)
+    sampler = validation_sampler(len(dataset), 16, seed)  # the training loop's validation draw
     loader = DataLoader(dataset, sampler=sampler, batch_size=None)
     metrics = evaluate(model, loader, torch.device("cpu"), samples, batches, seed=seed)
     return {name: float(metrics[name]) for name in METRICS}

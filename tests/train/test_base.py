@@ -103,10 +103,9 @@ def test_a_warm_start_with_more_layers_grows_the_init_model(tiny_args, tmp_path)
     assert all(torch.equal(loaded[name], value) for name, value in init.items())
 
 
-def test_validation_draws_the_same_samples_from_all_over_the_split_every_time(tiny_args):
-    args = tiny_args(batch_size=16, seed=3)
-    first = [list(b) for b in validation_sampler(10_000, args)]
-    assert first == [list(b) for b in validation_sampler(10_000, args)]  # the same batches at every validation
+def test_validation_draws_the_same_samples_from_all_over_the_split_every_time():
+    first = [list(b) for b in validation_sampler(10_000, 16, 3)]
+    assert first == [list(b) for b in validation_sampler(10_000, 16, 3)]  # the same batches at every validation
     scored = np.concatenate(first[:8])  # the 8 batches a validation scores
     assert scored.min() < 1000 and scored.max() > 9000  # from all over the split, not its first 128 samples
     assert sorted(np.concatenate(first).tolist()) == list(range(10_000))  # every sample once

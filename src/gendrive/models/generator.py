@@ -40,15 +40,28 @@ def save_weights(module: torch.nn.Module, path: str | Path) -> None:
     save_file({k: v.detach().cpu().contiguous() for k, v in module.state_dict().items()}, path)
 
 
+def read_weights(path: str | Path, device: torch.device | str = "cpu") -> dict[str, Tensor]:
+    """The tensors of a safetensors file written by `save_weights`.
+
+    Raises:
+        ReadError: no such file, or not a safetensors file.
+    """
+    try:
+        return load_file(path, device=str(device))
+    except (OSError, RuntimeError) as exc:
+        raise ReadError(path, f"cannot load the weights: {exc}") from exc
+
+
 def load_weights(module: torch.nn.Module, path: str | Path, device: torch.device | str = "cpu") -> None:
     """Load a safetensors file written by `save_weights` into `module`.
 
     Raises:
         ReadError: no such file, or the weights of another model.
     """
+    state = read_weights(path, device)
     try:
-        module.load_state_dict(load_file(path, device=str(device)))
-    except (OSError, RuntimeError) as exc:
+        module.load_state_dict(state)
+    except RuntimeError as exc:
         raise ReadError(path, f"cannot load the weights: {exc}") from exc
 
 

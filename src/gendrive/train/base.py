@@ -176,12 +176,12 @@ def to_device(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str,
     return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
 
 
-def validation_sampler(num_samples: int, args: TrainArgs, rank: int = 0, world: int = 1) -> BlockBatchSampler:
+def validation_sampler(
+    num_samples: int, batch_size: int, seed: int, rank: int = 0, world: int = 1
+) -> BlockBatchSampler:
     """Validation batches drawn over the whole split by a seeded shuffle, the same at every validation (the first
     `val_batches` of them are scored): samples of many scenarios, not the split's first few."""
-    return BlockBatchSampler(
-        num_samples, args.batch_size, 1, True, args.seed, drop_last=False, rank=rank, world_size=world
-    )
+    return BlockBatchSampler(num_samples, batch_size, 1, True, seed, drop_last=False, rank=rank, world_size=world)
 
 
 def sample_noise(model: GenDrive, batch_size: int, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
@@ -245,7 +245,7 @@ def train(args: TrainArgs) -> dict[str, float]:
     )
     if len(train_sampler) == 0:
         raise ValueError(f"{args.data}: {len(train_set)} training samples make no batch of {args.batch_size} per rank")
-    val_sampler = validation_sampler(len(val_set), args, rank, world)
+    val_sampler = validation_sampler(len(val_set), args.batch_size, args.seed, rank, world)
     val_loader = DataLoader(val_set, sampler=val_sampler, batch_size=None, num_workers=args.num_workers)
     steps_per_epoch = len(train_sampler)
     total_steps = args.max_steps or max(1, math.ceil(args.epochs * steps_per_epoch))
@@ -256,9 +256,8 @@ def train(args: TrainArgs) -> dict[str, float]:
     if init is None:
         model_config = dataclasses.replace(ModelConfig.preset(args.config), features=train_set.config)
     else:
-        init_config = generator_config(init)
+        model_config = init_config = generator_config(init)
         check_cache_features(init_config.features, train_set.config, init, args.data)
-        model_config = init_config
     model_config = apply_overrides(model_config, args.overrides)
     model = GenDrive(model_config).to(device)
     if init is not None and resume_from is None:

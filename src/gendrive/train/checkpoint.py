@@ -26,7 +26,7 @@ from safetensors.torch import load_file, save_file
 from gendrive.data.errors import ReadError
 from gendrive.features.spec import FeatureConfig
 from gendrive.models.config import ModelConfig, config_differences
-from gendrive.models.generator import WEIGHTS_FILE, GenDrive, load_weights, save_weights
+from gendrive.models.generator import WEIGHTS_FILE, GenDrive, load_weights, read_weights, save_weights
 from gendrive.models.growth import grow_state, grows
 from gendrive.models.hub import is_pretrained, pretrained_path
 
@@ -123,10 +123,7 @@ def load_init_weights(model: GenDrive, init: Path, init_config: ModelConfig) -> 
     if not grows(init_config, model.config):
         load_weights(model, init / WEIGHTS_FILE)
         return
-    try:
-        source = load_file(init / WEIGHTS_FILE)
-    except OSError as exc:
-        raise ReadError(init / WEIGHTS_FILE, f"cannot load the weights: {exc}") from exc
+    source = read_weights(init / WEIGHTS_FILE)
     try:
         grown = grow_state(source, init_config, model.state_dict(), model.config)
     except ValueError as exc:
